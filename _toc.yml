@@ -1,0 +1,7 @@
+format: jb-book
+root: book/intro
+chapters:
+  - file: book/chapters/01_memory_graph
+  - file: book/chapters/02_graph_convolution
+  - file: book/chapters/03_topological_priors
+  - file: book/chapters/04_learned_priors

@@ -1,0 +1,17 @@
+"""gcmlite: graph convolutional memory (Morad et al., ICLR 2022) in plain PyTorch.
+
+The core (graph, layers, priors, learned, gcm) depends on torch and numpy only.
+"""
+from .gcm import GCM
+from .graph import Edges, GraphState, Vertices
+from .layers import GraphConv
+from .learned import LearnedPrior
+from .priors import (DensePrior, EmptyPrior, IdentityPrior, LatentPrior, Prior, SpatialPrior,
+                     TemporalPrior, UnionPrior, VertexPrior)
+
+__all__ = [
+    "GCM", "GraphState", "Vertices", "Edges", "GraphConv", "Prior", "EmptyPrior", "DensePrior",
+    "TemporalPrior", "SpatialPrior", "LatentPrior", "IdentityPrior", "VertexPrior", "UnionPrior",
+    "LearnedPrior",
+]
+__version__ = "0.1.0"

@@ -1,0 +1,189 @@
+"""Graph Convolutional Memory: Algorithm 1 of the paper as a ``torch.nn.Module``.
+
+    (b_t, m_t) = M(o_t, m_{t-1})                                          (1)
+
+Per new observation: insert it as a vertex, add edges from its neighbourhood N(o_t) (the
+union of the priors), run an l-layer 1-GNN, and read the belief at the new vertex,
+b_t = z_t^l.
+
+The call shape is the same for acting and training, close to ``nn.LSTM(batch_first=True)``::
+
+    y, state = gcm(x, state, start)     # x (B, T, F) -> y (B, T, hidden_size)
+
+``state=None`` starts every row afresh; ``start`` (B, T) bool marks the first step of a new
+episode, so one call may span episode boundaries. T = 1 with the state carried along is
+acting; a segment on top of a stored state, or whole episodes with ``state=None``, is the
+parallel pass used for training. One code path serves all three, because the graph is causal:
+the embeddings of the stored vertices are final, so layer h of every new vertex can be
+computed at once from layer h - 1 of the stored and new vertices.
+"""
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from .graph import Edges, GraphState, Vertices, build_vertices
+from .layers import GraphConv, check_aggregation
+from .priors import Prior, TemporalPrior, dense_to_edges
+
+__all__ = ["GCM", "SPARSE_FROM"]
+
+#: With form="auto", a prior whose sparse face is native switches to the sparse GNN once a
+#: dense neighbourhood matrix would have this many entries or more (B * T * M). Measured by
+#: ``python -m gcmlite.bench`` (the dense/sparse crossover); see the README.
+SPARSE_FROM = 40_000
+
+FORMS = ("auto", "dense", "sparse")
+
+
+class GCM(nn.Module):
+    """Graph convolutional memory.
+
+    Args:
+        input_size: |o|, the observation size F.
+        hidden_size: |z|, the width of every graph layer; the belief has this size.
+        prior: a :class:`~gcmlite.priors.Prior` (combine several with ``|``); the default is
+            the temporal prior {t-1}.
+        num_layers: l, the number of layers of the GNN (2 in the paper).
+        num_graph_layers: how many of them are graph layers; the rest are fully connected
+            (``tanh(W z + b)``). ``num_layers=2, num_graph_layers=1`` is the paper's FlatLocal
+            GCM; with a spatial prior of larger radius it is FlatGlobal. Default: all.
+        aggregation: ``"sum"``, ``"mean"`` or ``"max"`` (sum for cartpole and concentration,
+            mean for navigation in the paper).
+        form: ``"dense"``, ``"sparse"`` or ``"auto"`` (sparse for priors with a native sparse
+            face once B * T * M >= SPARSE_FROM, dense otherwise). Same numbers either way.
+        max_vertices: optional bound on an episode's length; going past it raises an error
+            rather than silently forgetting. None: unbounded.
+    """
+
+    def __init__(self, input_size: int, hidden_size: int, prior: Prior | None = None, num_layers: int = 2,
+                 num_graph_layers: int | None = None, aggregation: str = "sum", form: str = "auto",
+                 max_vertices: int | None = None):
+        super().__init__()
+        if num_layers < 1:
+            raise ValueError(f"GCM needs num_layers >= 1; got {num_layers}")
+        num_graph_layers = num_layers if num_graph_layers is None else num_graph_layers
+        if not 1 <= num_graph_layers <= num_layers:
+            raise ValueError(f"num_graph_layers must be in [1, num_layers={num_layers}]; got {num_graph_layers}")
+        if form not in FORMS:
+            raise ValueError(f"unknown form {form!r}; choose one of {FORMS}")
+        check_aggregation(aggregation)
+        self.input_size, self.hidden_size = input_size, hidden_size
+        self.prior = TemporalPrior((1,)) if prior is None else prior
+        if not isinstance(self.prior, Prior):
+            raise TypeError(f"prior must be a gcmlite Prior; got {type(self.prior).__name__}")
+        self.form, self.max_vertices = form, max_vertices
+        sizes = [input_size] + [hidden_size] * num_layers
+        self.graph_layers = nn.ModuleList(
+            GraphConv(sizes[h], sizes[h + 1], aggregation) for h in range(num_graph_layers))
+        self.dense_layers = nn.ModuleList(
+            nn.Linear(sizes[h], sizes[h + 1]) for h in range(num_graph_layers, num_layers))
+
+    # -- state -------------------------------------------------------------------------------
+    def initial_state(self, batch_size: int, device=None, dtype=None, generator: torch.Generator | None = None) -> GraphState:
+        """An empty memory for ``batch_size`` rows. Each row gets a random noise seed from
+        ``generator`` (default: torch's global generator, so ``torch.manual_seed`` fixes it)."""
+        p = next(self.parameters())
+        device, dtype = device or p.device, dtype or p.dtype
+        sizes = [self.input_size] + [self.hidden_size] * (len(self.graph_layers) - 1)
+        z = tuple(torch.zeros(batch_size, 0, f, device=device, dtype=dtype) for f in sizes)
+        seed = torch.randint(0, 2**31 - 1, (batch_size,), generator=generator).to(device)
+        zeros = torch.zeros(batch_size, dtype=torch.long, device=device)
+        return GraphState(z, zeros, seed, zeros.clone())
+
+    # -- forward -----------------------------------------------------------------------------
+    def forward(self, x: Tensor, state: GraphState | None = None, start: Tensor | None = None) -> tuple[Tensor, GraphState]:
+        """x (B, T, F), state from a previous call or None, start (B, T) bool or None.
+        Returns beliefs (B, T, hidden_size) and the memory after the last step."""
+        state, start = self._check(x, state, start)
+        v, begun = build_vertices(state, x, start)
+        neighbours = self.neighbourhoods(v)
+        h, cache = x, []
+        for h_index, layer in enumerate(self.graph_layers):
+            keys = torch.cat([state.z[h_index], h], dim=1)  # (B, N + T, F_h): stored, then new
+            cache.append(keys)
+            h = layer(h, keys, neighbours)  # (B, T, hidden)
+        for layer in self.dense_layers:
+            h = torch.tanh(layer(h))
+        return h, self._next_state(state, cache, v, begun)
+
+    def neighbourhoods(self, v: Vertices) -> Tensor | Edges:
+        """The union of the priors' neighbourhoods of the new vertices, dense or sparse."""
+        B, M = v.time.shape
+        form = self.form
+        if form == "auto":
+            form = "sparse" if self.prior.sparse_native and B * v.num_new * M >= SPARSE_FROM else "dense"
+        neighbours = self.prior(v, form)
+        check_causal(neighbours, v, type(self.prior).__name__)
+        return neighbours
+
+    @torch.no_grad()
+    def edges(self, x: Tensor, state: GraphState | None = None, start: Tensor | None = None) -> Edges:
+        """The edges the priors give the new vertices of ``x``, in episode steps:
+        ``query`` and ``key`` are 0-based steps t and i within the episode (edge i -> t).
+        These are exactly the edges ``forward`` uses on the same input and state."""
+        state, start = self._check(x, state, start)
+        v, _ = build_vertices(state, x, start)
+        e = self.neighbourhoods(v)
+        e = e if isinstance(e, Edges) else dense_to_edges(e)
+        if e.weight is not None:
+            keep = e.weight != 0
+            e = Edges(e.batch[keep], e.query[keep], e.key[keep], None)
+        T = v.num_new
+        M = v.num_columns
+        return Edges(e.batch, v.time[e.batch, M - T + e.query], v.time[e.batch, e.key])
+
+    def _next_state(self, state: GraphState, cache: list[Tensor], v: Vertices, begun: Tensor) -> GraphState:
+        last = v.episode[:, -1:]  # (B, 1): each row keeps only its latest episode
+        length = (v.episode == last).sum(dim=1)  # (B,)
+        if self.max_vertices is not None and int(length.max()) > self.max_vertices:
+            raise ValueError(f"an episode reached {int(length.max())} vertices, more than max_vertices="
+                             f"{self.max_vertices}; raise the bound or end episodes sooner")
+        keep = int(length.max())
+        z = tuple(c[:, c.shape[1] - keep:] for c in cache)
+        return GraphState(z, length, state.seed, state.episode + begun)
+
+    def _check(self, x: Tensor, state: GraphState | None, start: Tensor | None) -> tuple[GraphState, Tensor]:
+        if not isinstance(x, Tensor) or x.dim() != 3:
+            raise ValueError(f"GCM expects x of shape (B, T, F); got {tuple(x.shape) if isinstance(x, Tensor) else type(x)}")
+        if not x.is_floating_point():
+            raise TypeError(f"GCM expects floating-point observations; got dtype {x.dtype}")
+        B, T, F = x.shape
+        if F != self.input_size:
+            raise ValueError(f"GCM was built for {self.input_size} features; x has {F} (shape {tuple(x.shape)})")
+        if T < 1:
+            raise ValueError("GCM needs at least one step (T >= 1)")
+        if not torch.isfinite(x).all():
+            raise ValueError("GCM got a non-finite observation (NaN or inf)")
+        if start is None:
+            start = torch.zeros(B, T, dtype=torch.bool, device=x.device)
+        elif start.shape != (B, T) or start.dtype != torch.bool:
+            raise ValueError(f"start must be a (B, T) = {(B, T)} bool tensor; got {tuple(start.shape)} {start.dtype}")
+        if state is None:
+            state = self.initial_state(B, x.device, x.dtype)
+            start = start.clone()
+            start[:, 0] = True
+        elif state.batch_size != B:
+            raise ValueError(f"state holds {state.batch_size} rows but x has {B}")
+        elif state.z[0].shape[-1] != F or len(state.z) != len(self.graph_layers):
+            raise ValueError("state does not belong to this GCM (feature sizes or layer count differ)")
+        return state, start
+
+
+def check_causal(neighbours: Tensor | Edges, v: Vertices, name: str) -> None:
+    """Refuse edges outside each new vertex's past within its episode (self-edges allowed)."""
+    T, M = v.num_new, v.num_columns
+    if isinstance(neighbours, Edges):
+        q_col = M - T + neighbours.query
+        ep_key = v.episode[neighbours.batch, neighbours.key]
+        bad = (neighbours.key > q_col) | (ep_key < 0) | (ep_key != v.episode[neighbours.batch, q_col])
+        if neighbours.weight is not None:
+            bad &= neighbours.weight != 0
+        bad = bad.any()
+    else:
+        if neighbours.shape != (v.obs.shape[0], T, M):
+            raise ValueError(f"{name} returned a neighbourhood of shape {tuple(neighbours.shape)}; expected {(v.obs.shape[0], T, M)}")
+        bad = ((neighbours != 0) & ~v.candidates(self_edges=True)).any()
+    if bad:
+        raise ValueError(f"{name} proposed an edge from a vertex that is not in the new vertex's past "
+                         "(a later vertex or another episode); priors may only link to earlier vertices")

@@ -1,0 +1,204 @@
+"""The memory graph: its state between calls, and the view of it that priors read.
+
+GCM's memory is a directed graph over the observations of the current episode. Algorithm 1
+of the paper inserts the new observation as a vertex, links it to its neighbourhood and runs
+a GNN:
+
+    V_t = V_{t-1} \\cup \\{o_t\\}, \\qquad E_t = E_{t-1} \\cup \\{(o_t, o_i) \\mid i \\in N(o_t)\\}
+
+Edges only ever point from a past vertex to the newly inserted one, and a vertex's
+neighbourhood is fixed when it is inserted. So the layer-h embedding z_i^h of a past vertex
+never changes after time i, and the state only has to remember, for each past vertex, the
+inputs of every graph layer. That is all :class:`GraphState` holds.
+
+Layout. Past vertices are stored right-aligned: row b's current episode occupies the last
+``length[b]`` columns of each tensor, and the columns before them are empty slots. Appending
+a segment is then a concatenation along time for every row at once, and ending an episode
+is just a shorter ``length``.
+
+Edges are not stored in the state: a vertex's edges are only read when it is inserted, so
+keeping them would make the state grow with |E| (quadratically for a dense prior) and buy
+nothing. :meth:`gcmlite.GCM.edges` recomputes them exactly, the learned prior included,
+because its noise is a function of (episode, step), not of a running random stream.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import torch
+from torch import Tensor
+
+__all__ = ["GraphState", "Vertices", "Edges", "build_vertices"]
+
+
+@dataclass
+class GraphState:
+    """The memory m_t of Eq. (1), batched over B environments.
+
+    Attributes:
+        z: one tensor per graph layer h, ``z[h]`` of shape (B, N, F_h): the input z^h of
+            graph layer h for each stored vertex. ``z[0]`` holds the observations themselves.
+        length: (B,) int64, how many trailing columns belong to the current episode.
+        seed: (B,) int64, the noise seed of the row (used by the learned prior only).
+        episode: (B,) int64, how many episodes the row has begun; with ``seed`` it names the
+            current episode, so replaying it reproduces the learned prior's edges.
+
+    A plain structure of tensors: index it by rows, detach it, move it, store it.
+    """
+
+    z: tuple[Tensor, ...]
+    length: Tensor
+    seed: Tensor
+    episode: Tensor
+
+    @property
+    def batch_size(self) -> int:
+        return self.length.shape[0]
+
+    @property
+    def num_slots(self) -> int:
+        """N, the number of stored columns (some may be empty slots)."""
+        return self.z[0].shape[1]
+
+    def __getitem__(self, rows) -> "GraphState":
+        """Select rows (environments): ``state[idx]`` with an int tensor, slice or mask."""
+        if isinstance(rows, int):
+            rows = slice(rows, rows + 1)
+        out = GraphState(tuple(z[rows] for z in self.z), self.length[rows], self.seed[rows], self.episode[rows])
+        return out.trimmed()
+
+    def detach(self) -> "GraphState":
+        return self.apply(Tensor.detach)
+
+    def to(self, *args, **kwargs) -> "GraphState":
+        """Move or cast like ``Tensor.to``; integer fields keep their dtype."""
+        z = tuple(t.to(*args, **kwargs) for t in self.z)
+        dev = z[0].device
+        return GraphState(z, self.length.to(dev), self.seed.to(dev), self.episode.to(dev))
+
+    def apply(self, fn) -> "GraphState":
+        return GraphState(*(tuple(fn(t) for t in v) if isinstance(v, tuple) else fn(v)
+                            for v in (getattr(self, f.name) for f in fields(self))))
+
+    def trimmed(self) -> "GraphState":
+        """Drop leading columns that are empty in every row."""
+        keep = int(self.length.max()) if self.length.numel() else 0
+        if keep == self.num_slots:
+            return self
+        return GraphState(tuple(z[:, z.shape[1] - keep:] for z in self.z), self.length, self.seed, self.episode)
+
+    @staticmethod
+    def concat(states: list["GraphState"]) -> "GraphState":
+        """Stack rows of several states (the inverse of indexing), padding on the left."""
+        n = max(s.num_slots for s in states)
+
+        def pad(z: Tensor) -> Tensor:
+            return torch.nn.functional.pad(z, (0, 0, n - z.shape[1], 0))
+
+        z = tuple(torch.cat([pad(s.z[h]) for s in states]) for h in range(len(states[0].z)))
+        cat = lambda name: torch.cat([getattr(s, name) for s in states])  # noqa: E731
+        return GraphState(z, cat("length"), cat("seed"), cat("episode"))
+
+
+@dataclass
+class Edges:
+    """A sparse neighbourhood: edge e runs from key column ``key[e]`` to new vertex ``query[e]``
+    of row ``batch[e]``. ``weight`` is None for plain 0/1 edges, or a float tensor (E,) for the
+    learned prior's straight-through weights (exactly 1 in the forward pass where selected)."""
+
+    batch: Tensor
+    query: Tensor
+    key: Tensor
+    weight: Tensor | None = None
+
+    def __len__(self) -> int:
+        return self.batch.shape[0]
+
+
+@dataclass
+class Vertices:
+    """What a prior sees: every vertex the new ones may link to, and the new ones themselves.
+
+    Columns are the N stored slots of the state followed by the T new vertices, M = N + T.
+
+    Attributes:
+        obs: (B, M, F) observations (z^0) of every column.
+        time: (B, M) int64, the step of each vertex within its episode (0 = first), -1 in
+            empty slots.
+        episode: (B, M) int64, an episode label per column (-1 in empty slots). Edges never
+            join columns with different labels.
+        seed: (B, M) int64, a noise seed naming each column's episode (for the learned prior).
+        num_new: T; the last T columns are the new vertices whose neighbourhoods are formed.
+    """
+
+    obs: Tensor
+    time: Tensor
+    episode: Tensor
+    seed: Tensor
+    num_new: int
+
+    @property
+    def num_columns(self) -> int:
+        return self.obs.shape[1]
+
+    @property
+    def new_obs(self) -> Tensor:
+        return self.obs[:, -self.num_new:]  # (B, T, F)
+
+    def query_columns(self) -> Tensor:
+        return torch.arange(self.num_columns - self.num_new, self.num_columns, device=self.obs.device)
+
+    def candidates(self, self_edges: bool = False) -> Tensor:
+        """(B, T, M) bool: the causal past of each new vertex within its own episode,
+        i.e. the vertices i with 0 <= i < t of the paper's table (and i = t if asked)."""
+        q = self.query_columns()
+        same = self.episode[:, -self.num_new:, None] == self.episode[:, None, :]  # (B, T, M)
+        valid = (self.episode >= 0)[:, None, :]
+        cols = torch.arange(self.num_columns, device=self.obs.device)
+        before = cols[None, :] <= q[:, None] if self_edges else cols[None, :] < q[:, None]  # (T, M)
+        return same & valid & before[None]
+
+
+def build_vertices(state: GraphState, x: Tensor, start: Tensor) -> tuple[Vertices, Tensor]:
+    """Lay the new segment ``x`` (B, T, F) after the stored vertices of ``state``.
+
+    ``start`` (B, T) bool marks steps that begin a new episode. Returns the Vertices view and
+    the (B,) number of episodes begun within the segment.
+    """
+    B, T, _ = x.shape
+    N = state.num_slots
+    device = x.device
+    obs = torch.cat([state.z[0], x], dim=1)  # (B, M, F)
+    cols = torch.arange(N + T, device=device)
+
+    # Empty slots get episode label -1; the stored episode is 0; each start opens 1, 2, ...
+    stored_valid = cols[None, :N] >= (N - state.length)[:, None]  # (B, N)
+    starts = torch.cumsum(start.long(), dim=1)  # (B, T)
+    episode = torch.cat([torch.where(stored_valid, 0, -1), starts], dim=1)  # (B, M)
+
+    # The step within an episode counts from the column where the episode began.
+    first_stored = (N - state.length)[:, None].expand(B, N + T)
+    begin = torch.where(start, cols[None, N:], -1)  # (B, T): column of each start
+    begin = torch.cat([torch.full((B, N), -1, device=device, dtype=torch.long), begin], dim=1)
+    begin = torch.maximum(torch.cummax(begin, dim=1).values, first_stored)
+    time = torch.where(episode >= 0, cols[None, :] - begin, -1)
+
+    # A row's k-th new episode is its (state.episode + k)-th overall, which names its noise.
+    seed = state.seed[:, None].expand(B, N + T)
+    episode_number = state.episode[:, None] + episode.clamp(min=0)
+    seed = mix_seed(seed, episode_number)
+    return Vertices(obs, time, episode, seed, T), starts[:, -1]
+
+
+def mix_seed(seed: Tensor, n: Tensor) -> Tensor:
+    """A new 31-bit seed from a row seed and an episode number (both int64 tensors)."""
+    return hash32(seed * 0x9E37 + hash32(n)) & 0x7FFFFFFF
+
+
+def hash32(x: Tensor) -> Tensor:
+    """A 32-bit integer hash (the "lowbias32"-style mixer of splitmix fame), elementwise on
+    int64 tensors, kept below 2^32 so products never overflow int64."""
+    x = x & 0xFFFFFFFF
+    x = ((x >> 16) ^ x) * 0x45D9F3B & 0xFFFFFFFF
+    x = ((x >> 16) ^ x) * 0x45D9F3B & 0xFFFFFFFF
+    return (x >> 16) ^ x

@@ -1,0 +1,106 @@
+"""The 1-GNN layer of Morris et al. (2019), Eq. (3) of the paper.
+
+    z_t^h = \\sigma\\big( W_1^h z_t^{h-1} + b^h
+                        + W_2^h \\, \\mathrm{agg}(\\{ z_i^{h-1} \\mid i \\in N(o_t) \\}) \\big)
+
+The neighbourhood N(o_t) arrives in one of two forms that give the same numbers:
+
+- dense: a (B, T, M) tensor, entry [b, t, i] = 1 when vertex i is a neighbour of new vertex t
+  (or the learned prior's straight-through weight); aggregation is a masked matrix product,
+  fast when T * M is small;
+- sparse: an :class:`~gcmlite.graph.Edges` list; aggregation gathers the |E| neighbour rows and
+  adds them up with ``index_add`` / ``scatter_reduce``, fast for long episodes and bounded priors.
+
+An empty neighbourhood aggregates to the zero vector for every aggregation, so the layer
+decomposes into the MLP sigma(W_1 z + b), as the paper notes.
+"""
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from .graph import Edges
+
+__all__ = ["GraphConv", "aggregate_dense", "aggregate_sparse", "AGGREGATIONS"]
+
+AGGREGATIONS = ("sum", "mean", "max")
+
+
+def check_aggregation(aggregation: str) -> str:
+    if aggregation not in AGGREGATIONS:
+        raise ValueError(f"unknown aggregation {aggregation!r}; choose one of {AGGREGATIONS}")
+    return aggregation
+
+
+def aggregate_dense(adjacency: Tensor, keys: Tensor, aggregation: str) -> Tensor:
+    """agg over neighbourhoods given as a (B, T, M) 0/1 or weight matrix; keys (B, M, F) -> (B, T, F)."""
+    check_aggregation(aggregation)
+    w = adjacency.to(keys.dtype)  # (B, T, M)
+    if aggregation == "max":
+        selected = (w != 0)[..., None]  # (B, T, M, 1)
+        messages = w[..., None] * keys[:, None]  # (B, T, M, F)
+        out = messages.masked_fill(~selected, float("-inf")).amax(dim=2)  # (B, T, F)
+        return torch.where(selected.any(dim=2), out, torch.zeros_like(out))
+    total = torch.bmm(w, keys)  # (B, T, F)
+    if aggregation == "mean":
+        degree = w.sum(dim=2, keepdim=True)  # (B, T, 1)
+        total = total / torch.where(degree != 0, degree, torch.ones_like(degree))
+    return total
+
+
+def aggregate_sparse(edges: Edges, keys: Tensor, num_queries: int, aggregation: str) -> Tensor:
+    """agg over an edge list; keys (B, M, F) -> (B, T, F) with T = num_queries."""
+    check_aggregation(aggregation)
+    B, M, F = keys.shape
+    flat_keys = keys.reshape(B * M, F)
+    target = edges.batch * num_queries + edges.query  # (E,) row in the (B*T, F) output
+    messages = flat_keys.index_select(0, edges.batch * M + edges.key)  # (E, F)
+    if edges.weight is not None:
+        messages = messages * edges.weight[:, None].to(keys.dtype)
+    out = keys.new_zeros(B * num_queries, F)
+    if aggregation == "max":
+        if edges.weight is not None:  # unselected learned edges carry weight 0: not neighbours
+            keep = edges.weight != 0
+            messages, target = messages[keep], target[keep]
+        index = target[:, None].expand(-1, F)
+        out = out.scatter_reduce(0, index, messages, reduce="amax", include_self=False)
+    else:
+        out = out.index_add(0, target, messages)
+        if aggregation == "mean":
+            w = edges.weight if edges.weight is not None else keys.new_ones(len(edges))
+            degree = keys.new_zeros(B * num_queries).index_add(0, target, w.to(keys.dtype))
+            out = out / torch.where(degree != 0, degree, torch.ones_like(degree))[:, None]
+    return out.reshape(B, num_queries, F)
+
+
+class GraphConv(nn.Module):
+    """One 1-GNN layer (Eq. 3): root weights W_1, b and neighbourhood weights W_2.
+
+    Args:
+        in_size: |z^{h-1}|, the input feature size.
+        out_size: |z^h|, the output feature size.
+        aggregation: ``"sum"``, ``"mean"`` or ``"max"`` over the neighbourhood.
+        activation: sigma; ``torch.tanh`` as in the paper.
+
+    ``forward(queries, keys, neighbours)``: queries (B, T, in) are z^{h-1} of the new vertices,
+    keys (B, M, in) are z^{h-1} of every vertex they may link to, and neighbours is a dense
+    (B, T, M) tensor or an :class:`Edges` list. Returns (B, T, out).
+    """
+
+    def __init__(self, in_size: int, out_size: int, aggregation: str = "sum", activation=torch.tanh):
+        super().__init__()
+        self.aggregation = check_aggregation(aggregation)
+        self.root = nn.Linear(in_size, out_size)  # W_1^h, b^h
+        self.neighbour = nn.Linear(in_size, out_size, bias=False)  # W_2^h
+        self.activation = activation
+
+    def forward(self, queries: Tensor, keys: Tensor, neighbours: Tensor | Edges) -> Tensor:
+        T = queries.shape[1]
+        if isinstance(neighbours, Edges):
+            agg = aggregate_sparse(neighbours, keys, T, self.aggregation)
+        else:
+            agg = aggregate_dense(neighbours, keys, self.aggregation)
+        return self.activation(self.root(queries) + self.neighbour(agg))  # (B, T, out)
+
+    def extra_repr(self) -> str:
+        return f"{self.root.in_features}, {self.root.out_features}, aggregation={self.aggregation!r}"

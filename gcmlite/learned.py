@@ -1,0 +1,124 @@
+"""The learned topological prior: Gumbel top-K over the past, Eqs. (11)-(14) of the paper.
+
+For the new vertex o_t and every earlier vertex o_i of its episode,
+
+    l_i   = \\phi_\\theta(e_p(o_i) \\,\\|\\, e_p(o_t))                      (11)
+    g_i^k = -\\log(-\\log u), \\quad u \\sim U(0, 1), \\quad k = 1..K       (12)
+    N(o_t) = \\{ \\arg\\max_i (l_i + g_i^k) \\mid k = 1..K \\}               (13, 14)
+
+so the neighbourhood holds between 1 and K distinct vertices (K draws with replacement from
+the same categorical, softmax(l)). The paper writes log l_i inside the softmax; with an
+unconstrained network output that logarithm is undefined for negative values, so here phi's
+output *is* the log-probability (the logit), which is what the sampling needs anyway.
+
+Forward pass: hard 0/1 edges. Backward pass: straight-through, through the relaxed union
+1 - prod_k (1 - softmax((l + g^k) / tau)_i), the probability that vertex i is drawn at least
+once by K relaxed samples; every candidate edge receives a gradient, so phi trains end to end.
+
+The noise is a hash of (episode seed, t, i, k) rather than a draw from a running generator:
+stepping an episode one vertex at a time, replaying it in parallel, or replaying a segment
+from a saved state all see the same u, hence the same edges.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+from .graph import Vertices, hash32
+from .priors import Prior
+
+__all__ = ["LearnedPrior", "positional_encoding", "gumbel_noise", "straight_through_topk"]
+
+
+def positional_encoding(time: Tensor, size: int) -> Tensor:
+    """The sinusoidal encoding of Vaswani et al. (2017): (...) int steps -> (..., size)."""
+    if size < 2 or size % 2:
+        raise ValueError(f"positional encoding size must be a positive even number; got {size}")
+    freq = torch.exp(torch.arange(0, size, 2, device=time.device) * (-math.log(10000.0) / size))  # (size/2,)
+    angle = time.clamp(min=0)[..., None].double() * freq.double()  # (..., size/2)
+    return torch.stack([angle.sin(), angle.cos()], dim=-1).flatten(-2)  # (..., size)
+
+
+def gumbel_noise(seed: Tensor, q_time: Tensor, k_time: Tensor, k: int, dtype=torch.float32) -> Tensor:
+    """Reproducible Gumbel(0, 1) noise g[b, t, i, k] = -log(-log u) (Eq. 12).
+
+    seed (B, T), q_time (B, T), k_time (B, M) int64 -> (B, T, M, K). u is a hash of
+    (seed, t, i, k) mapped to the open interval (0, 1), so -log(-log u) is always finite.
+    """
+    ks = torch.arange(k, device=seed.device)
+    h = hash32(seed[:, :, None, None] + hash32(q_time[:, :, None, None] * 0x10001 + 7))
+    h = hash32(h + hash32(k_time[:, None, :, None] * 0x3FF + ks + 0x2545F491))  # (B, T, M, K)
+    u = ((h >> 8).double() + 0.5) / float(1 << 24)  # 24 bits, exactly in (0, 1)
+    return (-torch.log(-torch.log(u))).to(dtype)
+
+
+def straight_through_topk(logits: Tensor, noise: Tensor, temperature: float = 1.0) -> Tensor:
+    """Hard-forward, soft-backward union of K Gumbel-argmax samples (Eqs. 13-14).
+
+    logits (B, T, M) with -inf where an edge is not allowed; noise (B, T, M, K).
+    Returns weights (B, T, M): exactly 0/1 in value, with the gradient of the relaxed union.
+    Rows with no allowed edge get all-zero weights.
+    """
+    perturbed = logits[..., None] + noise  # (B, T, M, K)
+    allowed = torch.isfinite(logits).any(dim=-1, keepdim=True)  # (B, T, 1)
+    safe = torch.where(allowed[..., None], perturbed, torch.zeros_like(perturbed))  # no softmax of all -inf
+    soft = torch.softmax(safe / temperature, dim=2)  # (B, T, M, K)
+    hard = nn.functional.one_hot(safe.argmax(dim=2), logits.shape[2]).transpose(-1, -2).to(soft.dtype)  # (B, T, M, K)
+    soft_union = 1 - torch.prod(1 - soft, dim=-1)  # (B, T, M)
+    hard_union = hard.amax(dim=-1)
+    weights = hard_union + (soft_union - soft_union.detach())  # value: hard_union exactly
+    return weights * allowed
+
+
+class LearnedPrior(Prior):
+    """GCML's prior: phi, a two-layer MLP with LayerNorm and ReLU over positional encodings,
+    scores every earlier vertex of the episode; K Gumbel draws pick 1..K neighbours.
+
+    Args:
+        hidden_size: width of phi's hidden layer (the paper uses |z|).
+        k: K, the number of draws (the paper uses 5); must be >= 1. K may exceed the number
+            of earlier vertices: draws are with replacement, so a vertex with p earlier
+            vertices gets at most min(K, p) distinct neighbours (and the first vertex none).
+        encoding_size: size of e_p.
+        temperature: tau of the relaxed samples used for the backward pass.
+        obs_size: if given, phi also sees the two observations beside their encodings,
+            l_i = phi(e_p(i) || o_i || e_p(t) || o_t), so edges can depend on content.
+    """
+
+    def __init__(self, hidden_size: int = 32, k: int = 5, encoding_size: int = 16,
+                 temperature: float = 1.0, obs_size: int | None = None):
+        super().__init__()
+        if not isinstance(k, int) or k < 1:
+            raise ValueError(f"LearnedPrior needs K >= 1 draws; got k={k!r}")
+        if not temperature > 0:
+            raise ValueError(f"LearnedPrior temperature must be > 0; got {temperature!r}")
+        self.k, self.encoding_size, self.temperature = k, encoding_size, float(temperature)
+        self.obs_size = obs_size
+        width = encoding_size + (obs_size or 0)
+        # phi(x_i || x_t): its first layer is linear in the concatenation, so it is computed as
+        # A x_i + B x_t, per vertex rather than per pair (same function, T*M times less work).
+        self.first_key = nn.Linear(width, hidden_size)
+        self.first_query = nn.Linear(width, hidden_size, bias=False)
+        self.rest = nn.Sequential(nn.LayerNorm(hidden_size), nn.ReLU(), nn.Linear(hidden_size, 1))
+
+    def features(self, v: Vertices) -> Tensor:
+        x = positional_encoding(v.time, self.encoding_size).to(v.obs.dtype)  # (B, M, E)
+        return torch.cat([x, v.obs], dim=-1) if self.obs_size else x
+
+    def logits(self, v: Vertices) -> Tensor:
+        """l[b, t, i] of Eq. (11) for allowed edges, -inf elsewhere: (B, T, M)."""
+        x = self.features(v)
+        pair = self.first_query(x[:, -v.num_new:])[:, :, None] + self.first_key(x)[:, None]  # (B, T, M, H)
+        logit = self.rest(pair).squeeze(-1)  # (B, T, M)
+        return logit.masked_fill(~v.candidates(), float("-inf"))
+
+    def dense(self, v: Vertices) -> Tensor:
+        T = v.num_new
+        logits = self.logits(v)
+        noise = gumbel_noise(v.seed[:, -T:], v.time[:, -T:], v.time, self.k, logits.dtype)
+        return straight_through_topk(logits, noise, self.temperature)
+
+    def extra_repr(self) -> str:
+        return f"k={self.k}, encoding_size={self.encoding_size}, temperature={self.temperature}"

@@ -1,0 +1,334 @@
+"""Topological priors: the paper's Table 1, and the union of Eq. (4).
+
+A prior Phi maps the vertices so far to the neighbourhood of each new vertex,
+
+    N(o_t) = \\bigcup_{i=1}^{k} \\Phi_i(V_t) \\subseteq \\{1, \\dots, t-1\\},
+
+and priors combine with ``|``. Every prior here is an ``nn.Module`` with two faces:
+
+- ``dense(v)`` returns a (B, T, M) bool mask: entry [b, t, i] is True when column i is a
+  neighbour of the t-th new vertex of row b (see :class:`~gcmlite.graph.Vertices`);
+- ``sparse(v)`` returns the same neighbourhood as an :class:`~gcmlite.graph.Edges` list.
+
+Each prior implements whichever face is natural and inherits the other. Priors whose
+neighbourhoods are bounded (empty, temporal) build their edge list directly in O(T); the
+pairwise ones (dense, spatial, latent, identity) compare all pairs, O(T * M), as the table's
+definitions do.
+
+For a custom prior, the reader's face is :class:`VertexPrior`: a function of the episode so
+far, V_t = (o_1, ..., o_t), that returns neighbour indices, exactly as in the paper's appendix.
+"""
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import torch
+from torch import Tensor, nn
+
+from .graph import Edges, Vertices
+
+__all__ = [
+    "Prior", "EmptyPrior", "DensePrior", "TemporalPrior", "SpatialPrior", "LatentPrior",
+    "IdentityPrior", "VertexPrior", "UnionPrior", "dense_to_edges", "edges_to_dense",
+]
+
+Selector = int | slice | Sequence[int] | Callable[[Tensor], Tensor]
+
+
+def select(obs: Tensor, selector: Selector) -> Tensor:
+    """Features picked from observations (B, M, F): a slice, index list or function -> (B, M, P)."""
+    if callable(selector):
+        return selector(obs)
+    if isinstance(selector, int):
+        return obs[..., selector:selector + 1]
+    if isinstance(selector, slice):
+        return obs[..., selector]
+    return obs[..., list(selector)]
+
+
+def dense_to_edges(mask: Tensor) -> Edges:
+    """(B, T, M) bool mask or weights -> Edges (row-major order)."""
+    b, q, k = (mask != 0).nonzero(as_tuple=True)
+    weight = None if mask.dtype == torch.bool else mask[b, q, k]
+    return Edges(b, q, k, weight)
+
+
+def edges_to_dense(edges: Edges, shape: tuple[int, int, int], device=None) -> Tensor:
+    """Edges -> (B, T, M) bool mask, or float weights if the edges carry weights."""
+    if edges.weight is None:
+        out = torch.zeros(shape, dtype=torch.bool, device=device)
+        out[edges.batch, edges.query, edges.key] = True
+        return out
+    out = torch.zeros(shape, dtype=edges.weight.dtype, device=device)
+    return out.index_put((edges.batch, edges.query, edges.key), edges.weight, accumulate=True)
+
+
+class Prior(nn.Module):
+    """Base class. Subclasses override ``dense`` or ``sparse`` (or both)."""
+
+    #: True when ``sparse`` is the cheaper face (bounded neighbourhoods, built in O(T)).
+    sparse_native = False
+
+    def dense(self, v: Vertices) -> Tensor:
+        B, M = v.time.shape
+        return edges_to_dense(self.sparse(v), (B, v.num_new, M), v.obs.device)
+
+    def sparse(self, v: Vertices) -> Edges:
+        if type(self).dense is Prior.dense:
+            raise NotImplementedError(f"{type(self).__name__} must override dense() or sparse()")
+        return dense_to_edges(self.dense(v))
+
+    def forward(self, v: Vertices, form: str = "dense") -> Tensor | Edges:
+        return self.sparse(v) if form == "sparse" else self.dense(v)
+
+    def __or__(self, other: "Prior") -> "UnionPrior":
+        if not isinstance(other, Prior):
+            return NotImplemented
+        mine = self.priors if isinstance(self, UnionPrior) else [self]
+        theirs = other.priors if isinstance(other, UnionPrior) else [other]
+        return UnionPrior([*mine, *theirs])
+
+
+class EmptyPrior(Prior):
+    """Eq. (5): N(o_t) = {}; GCM decomposes into an MLP."""
+
+    sparse_native = True
+
+    def dense(self, v: Vertices) -> Tensor:
+        B, M = v.time.shape
+        return torch.zeros(B, v.num_new, M, dtype=torch.bool, device=v.obs.device)
+
+    def sparse(self, v: Vertices) -> Edges:
+        e = torch.zeros(0, dtype=torch.long, device=v.obs.device)
+        return Edges(e, e, e)
+
+
+class DensePrior(Prior):
+    """Eq. (6): N(o_t) = {1, ..., t-1}, every earlier vertex of the episode.
+
+    Args:
+        self_edges: also link each vertex to itself (off by default, as in the table).
+    """
+
+    def __init__(self, self_edges: bool = False):
+        super().__init__()
+        self.self_edges = self_edges
+
+    def dense(self, v: Vertices) -> Tensor:
+        return v.candidates(self_edges=self.self_edges)
+
+    def extra_repr(self) -> str:
+        return f"self_edges={self.self_edges}"
+
+
+class TemporalPrior(Prior):
+    """Eq. (7): N(o_t) = {t - c : c in offsets, t - c >= 1}.
+
+    Args:
+        offsets: the look-backs c, e.g. (1, 2) for the paper's cartpole prior {t-1, t-2}.
+    """
+
+    sparse_native = True
+
+    def __init__(self, offsets: int | Sequence[int] = (1,)):
+        super().__init__()
+        offsets = (offsets,) if isinstance(offsets, int) else tuple(offsets)
+        if not offsets or any(not isinstance(c, int) or c < 1 for c in offsets):
+            raise ValueError(f"TemporalPrior offsets must be positive integers; got {offsets!r}")
+        self.offsets = tuple(sorted(set(offsets)))
+
+    def sparse(self, v: Vertices) -> Edges:
+        B, M = v.time.shape
+        T = v.num_new
+        q_time = v.time[:, -T:]  # (B, T)
+        c = torch.tensor(self.offsets, device=v.obs.device)  # (C,)
+        # Columns of one episode are contiguous, so t - c is c columns to the left.
+        ok = q_time[:, :, None] >= c  # (B, T, C)
+        b, q, j = ok.nonzero(as_tuple=True)
+        key = (M - T) + q - c[j]
+        return Edges(b, q, key)
+
+    def dense(self, v: Vertices) -> Tensor:
+        T = v.num_new
+        lag = v.time[:, -T:, None] - v.time[:, None, :]  # (B, T, M)
+        hit = torch.zeros_like(lag, dtype=torch.bool)
+        for c in self.offsets:
+            hit |= lag == c
+        return hit & v.candidates()
+
+    def extra_repr(self) -> str:
+        return f"offsets={self.offsets}"
+
+
+class SpatialPrior(Prior):
+    """Eq. (8): N(o_t) = {i : ||p(o_i) - p(o_t)||_2 <= c, 0 < i < t}.
+
+    Args:
+        radius: c, in the units of the position.
+        position: p, which features of an observation are its position: an index, a slice, a
+            list of indices, or a function (B, M, F) -> (B, M, P).
+    """
+
+    def __init__(self, radius: float, position: Selector):
+        super().__init__()
+        if not radius >= 0:
+            raise ValueError(f"SpatialPrior radius must be >= 0; got {radius!r}")
+        self.radius = float(radius)
+        self.position = position
+
+    def dense(self, v: Vertices) -> Tensor:
+        p = select(v.obs, self.position)  # (B, M, P)
+        d = torch.cdist(p[:, -v.num_new:], p)  # (B, T, M), within each row (episode) only
+        return (d <= self.radius) & v.candidates()
+
+    def extra_repr(self) -> str:
+        return f"radius={self.radius}"
+
+
+class LatentPrior(Prior):
+    """Eq. (9): N(o_t) = {i : d(e(o_i), e(o_t)) < c, 0 < i < t}.
+
+    Args:
+        encoder: e, a function or module (B, M, F) -> (B, M, E); ``None`` uses o itself.
+        threshold: c; vertices *closer* than c are linked.
+        distance: d, ``"cosine"`` (1 - cosine similarity, in [0, 2]) or ``"l2"``.
+
+    The edges are hard 0/1 decisions, so no gradient reaches the encoder through them.
+    """
+
+    DISTANCES = ("cosine", "l2")
+
+    def __init__(self, encoder: Callable[[Tensor], Tensor] | None, threshold: float, distance: str = "cosine"):
+        super().__init__()
+        if distance not in self.DISTANCES:
+            raise ValueError(f"unknown distance {distance!r}; choose one of {self.DISTANCES}")
+        self.encoder = encoder
+        self.threshold = float(threshold)
+        self.distance = distance
+
+    def dense(self, v: Vertices) -> Tensor:
+        e = v.obs if self.encoder is None else self.encoder(v.obs)  # (B, M, E)
+        q = e[:, -v.num_new:]  # (B, T, E)
+        if self.distance == "cosine":
+            unit = nn.functional.normalize(e, dim=-1)
+            d = 1 - unit[:, -v.num_new:] @ unit.transpose(1, 2)  # (B, T, M)
+        else:
+            d = torch.cdist(q, e)
+        return (d < self.threshold) & v.candidates()
+
+    def extra_repr(self) -> str:
+        return f"threshold={self.threshold}, distance={self.distance!r}"
+
+
+class IdentityPrior(Prior):
+    """Eq. (10): N(o_t) = {i : a(o_i) = b(o_t), 0 < i < t}.
+
+    Args:
+        a: the key read from each past vertex (index, slice, index list or function).
+        b: the key read from the new vertex; defaults to ``a``.
+        ignore: a key value that never links (e.g. the code of "no card"); None links all.
+    Keys with several features match when every feature is equal.
+    """
+
+    def __init__(self, a: Selector, b: Selector | None = None, ignore: float | None = None):
+        super().__init__()
+        self.a, self.b, self.ignore = a, (a if b is None else b), ignore
+
+    def dense(self, v: Vertices) -> Tensor:
+        ka = select(v.obs, self.a)  # (B, M, P)
+        kb = select(v.new_obs, self.b)  # (B, T, P)
+        if ka.dim() == 2:
+            ka, kb = ka[..., None], kb[..., None]
+        if ka.shape[-1] != kb.shape[-1]:
+            raise ValueError(f"IdentityPrior keys differ in size: a gives {ka.shape[-1]}, b gives {kb.shape[-1]}")
+        same = (kb[:, :, None, :] == ka[:, None, :, :]).all(dim=-1)  # (B, T, M)
+        if self.ignore is not None:
+            same &= ~(kb == self.ignore).all(dim=-1)[:, :, None]
+            same &= ~(ka == self.ignore).all(dim=-1)[:, None, :]
+        return same & v.candidates()
+
+
+class VertexPrior(Prior):
+    """A prior written one vertex at a time, as in the paper's appendix.
+
+    Override ``neighbours(V)`` or pass ``fn``: V is (t, F), the episode so far with the new
+    observation last (V[-1] = o_t); return the neighbours among V[:-1] as an index tensor, a
+    ``torch.where`` result, or a bool mask of length t - 1. Indices are 0-based.
+
+    This face loops over vertices in Python: clear, and fine for small experiments; write
+    ``dense`` instead when speed matters.
+    """
+
+    def __init__(self, fn: Callable[[Tensor], Tensor] | None = None):
+        super().__init__()
+        self.fn = fn
+
+    def neighbours(self, V: Tensor) -> Tensor:
+        if self.fn is None:
+            raise NotImplementedError("override neighbours(V) or pass fn")
+        return self.fn(V)
+
+    def dense(self, v: Vertices) -> Tensor:
+        B, M = v.time.shape
+        T = v.num_new
+        out = torch.zeros(B, T, M, dtype=torch.bool, device=v.obs.device)
+        for b in range(B):
+            for q in range(T):
+                col, t = M - T + q, int(v.time[b, M - T + q])
+                first = col - t  # the episode's vertices are the contiguous columns first..col
+                idx = self._as_indices(self.neighbours(v.obs[b, first:col + 1]), t)
+                out[b, q, first + idx] = True
+        return out
+
+    def _as_indices(self, n, t: int) -> Tensor:
+        if isinstance(n, tuple):  # torch.where / nonzero(as_tuple=True)
+            n = n[0]
+        n = torch.as_tensor(n)
+        if n.dtype == torch.bool:
+            if n.shape != (t,):
+                raise ValueError(f"{type(self).__name__}: a bool neighbour mask must have length t-1 = {t}; got {tuple(n.shape)}")
+            n = n.nonzero(as_tuple=True)[0]
+        n = n.long().reshape(-1)
+        if n.numel() and (n.min() < 0 or n.max() >= t):
+            raise ValueError(f"{type(self).__name__}: neighbour indices must lie in [0, {t}) (the past of "
+                             f"vertex {t}); got {n.tolist()}")
+        return n
+
+
+class UnionPrior(Prior):
+    """Eq. (4): the union of several priors' neighbourhoods (write ``p1 | p2``)."""
+
+    def __init__(self, priors: Sequence[Prior]):
+        super().__init__()
+        self.priors = nn.ModuleList(priors)
+
+    @property
+    def sparse_native(self) -> bool:  # type: ignore[override]
+        return all(p.sparse_native for p in self.priors)
+
+    def dense(self, v: Vertices) -> Tensor:
+        masks = [p.dense(v) for p in self.priors]
+        if all(m.dtype == torch.bool for m in masks):
+            out = masks[0]
+            for m in masks[1:]:
+                out = out | m
+            return out
+        out = masks[0].float() if masks[0].dtype == torch.bool else masks[0]
+        for m in masks[1:]:
+            out = torch.maximum(out, m.to(out.dtype))
+        return out
+
+    def sparse(self, v: Vertices) -> Edges:
+        parts = [p.sparse(v) for p in self.priors]
+        B, M = v.time.shape
+        T = v.num_new
+        batch = torch.cat([e.batch for e in parts])
+        query = torch.cat([e.query for e in parts])
+        key = torch.cat([e.key for e in parts])
+        ids, inverse = torch.unique((batch * T + query) * M + key, return_inverse=True)
+        b, rest = ids // (T * M), ids % (T * M)
+        weight = None
+        if any(e.weight is not None for e in parts):
+            w = torch.cat([e.weight if e.weight is not None else v.obs.new_ones(len(e)) for e in parts])
+            weight = w.new_zeros(len(ids)).scatter_reduce(0, inverse, w, reduce="amax", include_self=False)
+        return Edges(b, rest // M, rest % M, weight)
