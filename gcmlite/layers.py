@@ -63,7 +63,12 @@ def aggregate_sparse(edges: Edges, keys: Tensor, num_queries: int, aggregation: 
             keep = edges.weight != 0
             messages, target = messages[keep], target[keep]
         index = target[:, None].expand(-1, F)
-        out = out.scatter_reduce(0, index, messages, reduce="amax", include_self=False)
+        # Start from -inf, not 0: scatter_reduce's backward splits the gradient with a tied
+        # starting value even with include_self=False (torch 2.13), and messages can be 0.
+        out = out.new_full(out.shape, float("-inf")).scatter_reduce(0, index, messages, reduce="amax", include_self=False)
+        has_edge = torch.zeros(B * num_queries, dtype=torch.bool, device=keys.device)
+        has_edge[target] = True
+        out = torch.where(has_edge[:, None], out, torch.zeros_like(out))
     else:
         out = out.index_add(0, target, messages)
         if aggregation == "mean":

@@ -26,7 +26,7 @@ import math
 import torch
 from torch import Tensor, nn
 
-from .graph import Vertices, hash32
+from .graph import Edges, Vertices, hash32
 from .priors import Prior
 
 __all__ = ["LearnedPrior", "positional_encoding", "gumbel_noise", "straight_through_topk"]
@@ -119,6 +119,12 @@ class LearnedPrior(Prior):
         logits = self.logits(v)
         noise = gumbel_noise(v.seed[:, -T:], v.time[:, -T:], v.time, self.k, logits.dtype)
         return straight_through_topk(logits, noise, self.temperature)
+
+    def sparse(self, v: Vertices) -> Edges:
+        # Every allowed edge is listed, the unselected ones with weight 0 in value: the
+        # straight-through gradient reaches all of them, as it does in the dense form.
+        b, q, k = v.candidates().nonzero(as_tuple=True)
+        return Edges(b, q, k, self.dense(v)[b, q, k])
 
     def extra_repr(self) -> str:
         return f"k={self.k}, encoding_size={self.encoding_size}, temperature={self.temperature}"

@@ -296,7 +296,13 @@ class VertexPrior(Prior):
 
 
 class UnionPrior(Prior):
-    """Eq. (4): the union of several priors' neighbourhoods (write ``p1 | p2``)."""
+    """Eq. (4): the union of several priors' neighbourhoods (write ``p1 | p2``).
+
+    Hand-written priors give hard edges; a learned prior gives straight-through weights. An
+    edge that some hard prior already supplies has weight 1 and passes no gradient to the
+    learned prior (its choice there changes nothing); elsewhere the union keeps the learned
+    weight (the largest, if several learned priors are united).
+    """
 
     def __init__(self, priors: Sequence[Prior]):
         super().__init__()
@@ -308,27 +314,32 @@ class UnionPrior(Prior):
 
     def dense(self, v: Vertices) -> Tensor:
         masks = [p.dense(v) for p in self.priors]
-        if all(m.dtype == torch.bool for m in masks):
-            out = masks[0]
-            for m in masks[1:]:
-                out = out | m
+        hard = [m for m in masks if m.dtype == torch.bool]
+        soft = [m for m in masks if m.dtype != torch.bool]
+        out = hard[0] if hard else None
+        for m in hard[1:]:
+            out = out | m
+        if not soft:
             return out
-        out = masks[0].float() if masks[0].dtype == torch.bool else masks[0]
-        for m in masks[1:]:
-            out = torch.maximum(out, m.to(out.dtype))
-        return out
+        w = torch.stack(soft).amax(dim=0)  # ties share the gradient evenly, as scatter amax does
+        return w if out is None else torch.where(out, torch.ones_like(w), w)
 
     def sparse(self, v: Vertices) -> Edges:
         parts = [p.sparse(v) for p in self.priors]
         B, M = v.time.shape
         T = v.num_new
-        batch = torch.cat([e.batch for e in parts])
-        query = torch.cat([e.query for e in parts])
-        key = torch.cat([e.key for e in parts])
-        ids, inverse = torch.unique((batch * T + query) * M + key, return_inverse=True)
+        cat = lambda name: torch.cat([getattr(e, name) for e in parts])  # noqa: E731
+        ids, inverse = torch.unique((cat("batch") * T + cat("query")) * M + cat("key"), return_inverse=True)
         b, rest = ids // (T * M), ids % (T * M)
         weight = None
         if any(e.weight is not None for e in parts):
-            w = torch.cat([e.weight if e.weight is not None else v.obs.new_ones(len(e)) for e in parts])
-            weight = w.new_zeros(len(ids)).scatter_reduce(0, inverse, w, reduce="amax", include_self=False)
+            is_soft = torch.cat([torch.full((len(e),), e.weight is not None, device=v.obs.device) for e in parts])
+            w = torch.cat([e.weight for e in parts if e.weight is not None])
+            hard = torch.zeros(len(ids), dtype=torch.bool, device=v.obs.device)
+            hard[inverse[~is_soft]] = True
+            # -inf start: scatter_reduce's backward shares the gradient with the starting value
+            # when they tie, even with include_self=False (torch 2.13); -inf never ties.
+            soft = w.new_full((len(ids),), float("-inf"))
+            soft = soft.scatter_reduce(0, inverse[is_soft], w, reduce="amax", include_self=False)
+            weight = torch.where(hard, torch.ones_like(soft), soft)
         return Edges(b, rest // M, rest % M, weight)
