@@ -242,8 +242,7 @@ class IdentityPrior(Prior):
         if ka.shape[-1] != kb.shape[-1]:
             raise ValueError(f"IdentityPrior keys differ in size: a gives {ka.shape[-1]}, b gives {kb.shape[-1]}")
         same = (kb[:, :, None, :] == ka[:, None, :, :]).all(dim=-1)  # (B, T, M)
-        if self.ignore is not None:
-            same &= ~(kb == self.ignore).all(dim=-1)[:, :, None]
+        if self.ignore is not None:  # a(o_i) = b(o_t) = ignore is no match (checking a suffices)
             same &= ~(ka == self.ignore).all(dim=-1)[:, None, :]
         return same & v.candidates()
 

@@ -1,0 +1,149 @@
+"""The learned prior: Gumbel-max sampling, straight-through gradients, reproducible noise."""
+import pytest
+import torch
+
+import gcmlite as g
+from gcmlite.graph import build_vertices
+from gcmlite.learned import gumbel_noise, positional_encoding, straight_through_topk
+
+PAPER_LOGITS = torch.tensor([5.0, 4.0, 6.0, 1.0])  # the paper's Figure 3, o_1..o_4 at t = 5
+
+
+def test_gumbel_argmax_samples_the_softmax():
+    n = 40_000
+    seeds = torch.arange(n)[:, None]  # one "episode" per sample
+    noise = gumbel_noise(seeds, torch.full((n, 1), 4), torch.arange(4).expand(n, 4), k=1)  # (n, 1, 4, 1)
+    picks = (PAPER_LOGITS + noise[:, 0, :, 0]).argmax(dim=1)
+    freq = torch.bincount(picks, minlength=4).float() / n
+    torch.testing.assert_close(freq, torch.softmax(PAPER_LOGITS, 0), atol=0.01, rtol=0)
+
+
+def test_noise_is_reproducible_and_finite():
+    seed = torch.tensor([[7, 7]])
+    t = torch.tensor([[3, 4]])
+    keys = torch.arange(5)[None]
+    a = gumbel_noise(seed, t, keys, 3)
+    assert torch.equal(a, gumbel_noise(seed, t, keys, 3))
+    assert not torch.equal(a, gumbel_noise(seed + 1, t, keys, 3))
+    assert torch.isfinite(a).all()
+    assert not torch.equal(a[..., 0], a[..., 1])  # the K draws differ
+    assert not torch.equal(a[0, 0], a[0, 1])  # and so do different steps t
+
+
+def test_straight_through_is_hard_forward_soft_backward():
+    torch.manual_seed(0)
+    logits = torch.randn(2, 3, 6, dtype=torch.float64, requires_grad=True)
+    mask = torch.ones(2, 3, 6, dtype=torch.bool)
+    mask[0, 0] = False  # a vertex with no past
+    mask[1, :, 4:] = False
+    masked = logits.masked_fill(~mask, float("-inf"))
+    noise = gumbel_noise(torch.zeros(2, 3, dtype=torch.long), torch.arange(3).expand(2, 3), torch.arange(6).expand(2, 6), 4, torch.float64)
+    w = straight_through_topk(masked, noise, temperature=0.7)
+    assert set(w.detach().unique().tolist()) <= {0.0, 1.0}
+    assert w[0, 0].sum() == 0 and (w[1, :, 4:] == 0).all()
+    sizes = w.detach().sum(-1)[mask.any(-1)]
+    assert ((sizes >= 1) & (sizes <= 4)).all()
+
+    def relaxed(logits):
+        x = logits.masked_fill(~mask, float("-inf"))[..., None] + noise
+        x = torch.where(mask.any(-1, keepdim=True)[..., None], x, torch.zeros_like(x))
+        soft = torch.softmax(x / 0.7, dim=2)
+        return (1 - torch.prod(1 - soft, dim=-1)) * mask.any(-1, keepdim=True)
+
+    r = torch.randn(2, 3, 6, dtype=torch.float64)
+    st_grad = torch.autograd.grad((w * r).sum(), logits)[0]
+    soft_grad = torch.autograd.grad((relaxed(logits) * r).sum(), logits)[0]
+    torch.testing.assert_close(st_grad, soft_grad)
+    assert torch.autograd.gradcheck(relaxed, (logits,))
+    assert torch.isfinite(st_grad).all()
+
+
+def episode(T=12, F=3, B=2):
+    x = torch.randn(B, T, F)
+    start = torch.zeros(B, T, dtype=torch.bool)
+    start[:, 0] = True
+    return x, start
+
+
+def test_neighbourhood_sizes_and_the_first_steps():
+    torch.manual_seed(0)
+    prior = g.LearnedPrior(16, k=5)
+    gcm = g.GCM(3, 4, prior)
+    x, start = episode()
+    e = gcm.edges(x, gcm.initial_state(2), start)
+    for b in range(2):
+        for t in range(12):
+            n = e.key[(e.batch == b) & (e.query == t)]
+            assert 1 <= len(n) <= min(5, t) if t else len(n) == 0
+            assert len(set(n.tolist())) == len(n) and (n < t).all()
+        assert e.key[(e.batch == b) & (e.query == 1)].tolist() == [0]  # K = 5 > the past: one edge
+
+
+def test_replay_gives_the_same_edges_and_new_seeds_give_new_ones():
+    torch.manual_seed(0)
+    gcm = g.GCM(3, 4, g.LearnedPrior(16, k=3))
+    x, start = episode(T=30)
+    s0 = gcm.initial_state(2)
+    e1, e2 = gcm.edges(x, s0, start), gcm.edges(x, s0, start)
+    assert torch.equal(e1.key, e2.key) and torch.equal(e1.query, e2.query)
+    e3 = gcm.edges(x, gcm.initial_state(2), start)
+    assert not (len(e1) == len(e3) and torch.equal(e1.key, e3.key))
+    # the same episode in two rows with different seeds gets different edges
+    x_same = x[:1].expand(2, -1, -1)
+    e = gcm.edges(x_same, s0, start)
+    rows = [e.key[e.batch == b].tolist() for b in range(2)]
+    assert rows[0] != rows[1]
+
+
+def test_each_episode_of_a_row_gets_its_own_noise():
+    torch.manual_seed(0)
+    gcm = g.GCM(3, 4, g.LearnedPrior(16, k=3))
+    x1 = torch.randn(1, 20, 3)
+    x = torch.cat([x1, x1], dim=1)  # the same episode twice in one row
+    start = torch.zeros(1, 40, dtype=torch.bool)
+    start[0, 0] = start[0, 20] = True
+    v = build_vertices(gcm.initial_state(1), x, start)[0]
+    w = gcm.neighbourhoods(v).detach()[0]  # (40, 40) over segment columns
+    first, second = w[:20, :20], w[20:, 20:]
+    assert first.sum() > 0 and second.sum() > 0 and w[20:, :20].sum() == 0
+    assert not torch.equal(first, second)
+
+
+def test_negative_logits_give_no_nan_and_phi_learns():
+    torch.manual_seed(0)
+    prior = g.LearnedPrior(8, k=3)
+    with torch.no_grad():
+        prior.rest[-1].bias.fill_(-50.0)  # every logit very negative: log(l) would be NaN
+    gcm = g.GCM(3, 4, prior)
+    x, start = episode()
+    y, _ = gcm(x, None, start)
+    assert torch.isfinite(y).all()
+    y.square().sum().backward()
+    grads = [p.grad for p in prior.parameters()]
+    assert all(torch.isfinite(gr).all() for gr in grads)
+    assert prior.first_key.weight.grad.abs().sum() > 0  # the straight-through gradient reaches phi
+
+
+def test_observation_aware_phi_depends_on_content():
+    torch.manual_seed(0)
+    prior = g.LearnedPrior(8, k=2, obs_size=3)
+    x, start = episode(B=1)
+    v1 = build_vertices(g.GCM(3, 4).initial_state(1), x, start)[0]
+    v2 = build_vertices(g.GCM(3, 4).initial_state(1), x + 1, start)[0]
+    assert not torch.allclose(prior.logits(v1)[torch.isfinite(prior.logits(v1))],
+                              prior.logits(v2)[torch.isfinite(prior.logits(v2))])
+
+
+def test_positional_encoding():
+    pe = positional_encoding(torch.arange(4), 6)
+    assert pe.shape == (4, 6)
+    torch.testing.assert_close(pe[0], torch.tensor([0.0, 1, 0, 1, 0, 1], dtype=pe.dtype))
+    with pytest.raises(ValueError, match="positive even number"):
+        positional_encoding(torch.arange(3), 5)
+
+
+def test_bad_options():
+    with pytest.raises(ValueError, match="K >= 1"):
+        g.LearnedPrior(8, k=0)
+    with pytest.raises(ValueError, match="temperature must be > 0"):
+        g.LearnedPrior(8, k=2, temperature=0.0)

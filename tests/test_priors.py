@@ -1,0 +1,143 @@
+"""Each prior's neighbourhoods on small hand-made episodes."""
+import pytest
+import torch
+
+import gcmlite as g
+from gcmlite.graph import build_vertices
+from gcmlite.priors import edges_to_dense
+
+
+def vertices(x, start=None):
+    x = torch.as_tensor(x, dtype=torch.float32)
+    if x.dim() == 2:
+        x = x[None]
+    B, T, F = x.shape
+    if start is None:
+        start = torch.zeros(B, T, dtype=torch.bool)
+        start[:, 0] = True
+    state = g.GCM(F, 2).initial_state(B)
+    return build_vertices(state, x, start)[0]
+
+
+def neighbours(prior, x, start=None, row=0):
+    """{t: sorted neighbours} in 0-based steps, from the dense face; also checks the sparse face."""
+    v = vertices(x, start)
+    d = prior.dense(v)
+    s = edges_to_dense(prior.sparse(v), tuple(d.shape))
+    assert torch.equal(d != 0, s != 0), "dense and sparse faces disagree"
+    return {t: torch.nonzero(d[row, t]).flatten().tolist() for t in range(d.shape[1])}
+
+
+EPISODE = [[0.0, 0.0, 1.0], [0.1, 0.0, 2.0], [3.0, 0.0, 1.0], [3.0, 0.2, 3.0], [0.0, 0.1, 2.0]]
+
+
+def test_empty():
+    assert all(n == [] for n in neighbours(g.EmptyPrior(), EPISODE).values())
+
+
+def test_dense_has_no_self_edges_unless_asked():
+    assert neighbours(g.DensePrior(), EPISODE) == {0: [], 1: [0], 2: [0, 1], 3: [0, 1, 2], 4: [0, 1, 2, 3]}
+    assert neighbours(g.DensePrior(self_edges=True), EPISODE)[2] == [0, 1, 2]
+
+
+@pytest.mark.parametrize("offsets, expected", [
+    ((1,), {0: [], 1: [0], 2: [1], 3: [2], 4: [3]}),
+    ((1, 2), {0: [], 1: [0], 2: [0, 1], 3: [1, 2], 4: [2, 3]}),
+    ((3,), {0: [], 1: [], 2: [], 3: [0], 4: [1]}),
+])
+def test_temporal(offsets, expected):
+    assert neighbours(g.TemporalPrior(offsets), EPISODE) == expected
+
+
+def test_temporal_restarts_with_each_episode():
+    start = torch.tensor([[True, False, False, True, False]])
+    assert neighbours(g.TemporalPrior((1, 2)), EPISODE, start) == {0: [], 1: [0], 2: [0, 1], 3: [], 4: [3]}
+
+
+def test_spatial_links_within_radius():
+    # positions: (0,0) (0.1,0) (3,0) (3,0.2) (0,0.1)
+    assert neighbours(g.SpatialPrior(0.5, slice(0, 2)), EPISODE) == {0: [], 1: [0], 2: [], 3: [2], 4: [0, 1]}
+    assert neighbours(g.SpatialPrior(0.5, lambda o: o[..., :2]), EPISODE)[4] == [0, 1]
+
+
+def test_spatial_is_per_episode_not_per_batch():
+    """Another row's positions (another environment) change nothing in this row."""
+    near = torch.tensor(EPISODE)
+    far = near + 100.0
+    alone = neighbours(g.SpatialPrior(0.5, [0, 1]), near)
+    batched = neighbours(g.SpatialPrior(0.5, [0, 1]), torch.stack([near, far]))
+    batched_far = neighbours(g.SpatialPrior(0.5, [0, 1]), torch.stack([near, far]), row=1)
+    assert alone == batched == batched_far
+
+
+def test_latent_cosine_links_similar_vertices():
+    x = [[1.0, 0.0], [0.0, 1.0], [0.9, 0.1], [-1.0, 0.0], [0.1, 0.9]]
+    n = neighbours(g.LatentPrior(None, 0.2, "cosine"), x)
+    assert n == {0: [], 1: [], 2: [0], 3: [], 4: [1]}  # similar directions only; the opposite never
+    far = neighbours(g.LatentPrior(None, 1.9, "cosine"), x)
+    assert far[3] == [1]  # o_1 is orthogonal (distance 1); o_0 and o_2 are nearly opposite (~2)
+
+
+def test_latent_l2_with_an_encoder():
+    enc = lambda o: 10 * o[..., :1]  # noqa: E731 - only the first feature, scaled
+    x = [[0.0, 5.0], [0.05, -5.0], [1.0, 0.0]]
+    assert neighbours(g.LatentPrior(enc, 1.0, "l2"), x) == {0: [], 1: [0], 2: []}
+
+
+def test_identity_with_different_readers_and_ignore():
+    # feature 0: value seen at the pointer, feature 1: value of the face-up card (-1: none)
+    x = [[3, -1], [5, -1], [2, 3], [7, 5], [5, -1], [1, 5]]
+    prior = g.IdentityPrior(a=0, b=1, ignore=-1)
+    assert neighbours(prior, x) == {0: [], 1: [], 2: [0], 3: [1], 4: [], 5: [1, 4]}
+    assert neighbours(g.IdentityPrior(1), x)[4] == [0, 1]  # a = b, -1 matches -1 without ignore
+
+
+def test_union_is_the_or_of_the_parts():
+    a, b = g.TemporalPrior(1), g.SpatialPrior(0.5, [0, 1])
+    union = neighbours(a | b, EPISODE)
+    na, nb = neighbours(a, EPISODE), neighbours(b, EPISODE)
+    assert union == {t: sorted(set(na[t]) | set(nb[t])) for t in na}
+    assert len((a | b | g.EmptyPrior()).priors) == 3  # unions flatten
+
+
+def test_vertex_prior_like_the_papers_appendix():
+    class MedicalPrior(g.VertexPrior):
+        """Link to the vertices where the medication (feature 0) changed."""
+        def neighbours(self, V):
+            meds = V[:-1, 0]
+            changed = torch.ones_like(meds, dtype=torch.bool)
+            changed[1:] = meds[1:] != meds[:-1]
+            return torch.where(changed)
+
+    x = [[1, 0], [1, 0], [2, 0], [2, 0], [3, 0], [3, 0]]
+    assert neighbours(MedicalPrior(), x) == {0: [], 1: [0], 2: [0], 3: [0, 2], 4: [0, 2], 5: [0, 2, 4]}
+
+
+def test_vertex_prior_rejects_indices_outside_the_past():
+    bad = g.VertexPrior(lambda V: torch.tensor([len(V) - 1]))  # o_t itself is not in its past
+    with pytest.raises(ValueError, match=r"must lie in \[0, 0\) \(the past of vertex 0\)"):
+        neighbours(bad, EPISODE)
+
+
+def test_gcm_refuses_a_prior_that_links_to_the_future():
+    class Future(g.Prior):
+        def dense(self, v):
+            return torch.ones(v.obs.shape[0], v.num_new, v.num_columns, dtype=torch.bool)
+
+    with pytest.raises(ValueError, match="not in the new vertex's past"):
+        g.GCM(3, 4, Future())(torch.randn(1, 4, 3))
+    with pytest.raises(ValueError, match="not in the new vertex's past"):
+        g.GCM(3, 4, Future(), form="sparse")(torch.randn(1, 4, 3))
+
+
+def test_prior_options_are_checked():
+    with pytest.raises(ValueError, match="offsets must be positive integers"):
+        g.TemporalPrior((0, 1))
+    with pytest.raises(ValueError, match="unknown distance 'cos'"):
+        g.LatentPrior(None, 0.5, "cos")
+    with pytest.raises(ValueError, match="radius must be >= 0"):
+        g.SpatialPrior(-1.0, [0])
+    with pytest.raises(TypeError, match="prior must be a gcmlite Prior"):
+        g.GCM(3, 4, prior=lambda v: None)
+    with pytest.raises(NotImplementedError, match="must override dense"):
+        neighbours(g.Prior(), EPISODE)
