@@ -120,8 +120,10 @@ class GCM(nn.Module):
     @torch.no_grad()
     def edges(self, x: Tensor, state: GraphState | None = None, start: Tensor | None = None) -> Edges:
         """The edges the priors give the new vertices of ``x``, in episode steps:
-        ``query`` and ``key`` are 0-based steps t and i within the episode (edge i -> t).
-        These are exactly the edges ``forward`` uses on the same input and state."""
+        ``query`` and ``key`` are 0-based steps t and i within the episode (edge i -> t), and
+        ``episode`` says which episode of the call each edge belongs to (0: the one the state
+        holds, or the first; k: the k-th begun within ``x``). These are exactly the edges
+        ``forward`` uses on the same input and state."""
         state, start = self._check(x, state, start)
         v, _ = build_vertices(state, x, start)
         e = self.neighbourhoods(v)
@@ -131,7 +133,8 @@ class GCM(nn.Module):
             e = Edges(e.batch[keep], e.query[keep], e.key[keep], None)
         T = v.num_new
         M = v.num_columns
-        return Edges(e.batch, v.time[e.batch, M - T + e.query], v.time[e.batch, e.key])
+        q_col = M - T + e.query
+        return Edges(e.batch, v.time[e.batch, q_col], v.time[e.batch, e.key], None, v.episode[e.batch, q_col])
 
     def _next_state(self, state: GraphState, cache: list[Tensor], v: Vertices, begun: Tensor) -> GraphState:
         last = v.episode[:, -1:]  # (B, 1): each row keeps only its latest episode

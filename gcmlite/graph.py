@@ -110,6 +110,7 @@ class Edges:
     query: Tensor
     key: Tensor
     weight: Tensor | None = None
+    episode: Tensor | None = None  #: set by GCM.edges: which episode of the segment (0, 1, ...)
 
     def __len__(self) -> int:
         return self.batch.shape[0]
@@ -168,6 +169,10 @@ def build_vertices(state: GraphState, x: Tensor, start: Tensor) -> tuple[Vertice
     B, T, _ = x.shape
     N = state.num_slots
     device = x.device
+    # A start on an empty row begins the episode the row was already waiting for: it does not
+    # count as another one, so gcm(x) and gcm(x, gcm.initial_state(B)) number episodes alike.
+    start = start.clone()
+    start[:, 0] &= state.length > 0
     obs = torch.cat([state.z[0], x], dim=1)  # (B, M, F)
     cols = torch.arange(N + T, device=device)
 

@@ -99,6 +99,20 @@ def test_edges_are_reported_in_episode_steps():
     assert (e.batch == 2).sum() == (1 + 2) + (1 + 2 * 5) + (1 + 2 * 2)
     assert set((e.query - e.key).tolist()) == {1, 2}
     assert e.query.max() == 13 and e.key.min() == 0
+    assert e.episode[e.batch == 2].unique().tolist() == [0, 1, 2]
+
+
+def test_the_first_start_flag_on_an_empty_state_changes_nothing():
+    """gcm(x) and gcm(x, gcm.initial_state(B)) give the same learned edges and beliefs."""
+    gcm = make("learned")
+    x, start = episode_batch()
+    s0 = gcm.initial_state(3)
+    no_flag = start.clone()
+    no_flag[:, 0] = False
+    y1, st1 = gcm(x, s0, start)
+    y2, st2 = gcm(x, s0, no_flag)
+    torch.testing.assert_close(y1, y2)
+    assert torch.equal(st1.episode, st2.episode)
 
 
 def test_state_keeps_only_the_current_episode():
@@ -110,7 +124,7 @@ def test_state_keeps_only_the_current_episode():
     # the stored observations are the inputs of each row's last episode, right-aligned
     for b, L in enumerate(state.length.tolist()):
         torch.testing.assert_close(state.z[0][b, -L:], x[b, -L:])
-    assert state.episode.tolist() == [1, 2, 3]
+    assert state.episode.tolist() == [0, 1, 2]
 
 
 def test_new_episode_forgets_the_old_one():

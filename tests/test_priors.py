@@ -90,6 +90,7 @@ def test_identity_with_different_readers_and_ignore():
     prior = g.IdentityPrior(a=0, b=1, ignore=-1)
     assert neighbours(prior, x) == {0: [], 1: [], 2: [0], 3: [1], 4: [], 5: [1, 4]}
     assert neighbours(g.IdentityPrior(1), x)[4] == [0, 1]  # a = b, -1 matches -1 without ignore
+    assert neighbours(g.IdentityPrior(1, ignore=-1), x)[4] == []
 
 
 def test_union_is_the_or_of_the_parts():
