@@ -3,14 +3,14 @@
 The core (graph, layers, priors, learned, gcm) depends on torch and numpy only.
 """
 from .gcm import GCM
-from .graph import Edges, GraphState, Vertices
+from .graph import Edges, GraphState, Shifts, Vertices
 from .layers import GraphConv
 from .learned import LearnedPrior
 from .priors import (DensePrior, EmptyPrior, IdentityPrior, LatentPrior, Prior, SpatialPrior,
                      TemporalPrior, UnionPrior, VertexPrior)
 
 __all__ = [
-    "GCM", "GraphState", "Vertices", "Edges", "GraphConv", "Prior", "EmptyPrior", "DensePrior",
+    "GCM", "GraphState", "Vertices", "Edges", "Shifts", "GraphConv", "Prior", "EmptyPrior", "DensePrior",
     "TemporalPrior", "SpatialPrior", "LatentPrior", "IdentityPrior", "VertexPrior", "UnionPrior",
     "LearnedPrior",
 ]

@@ -22,7 +22,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from .graph import Edges, GraphState, Vertices, build_vertices
+from .graph import Edges, GraphState, Shifts, Vertices, build_vertices
 from .layers import GraphConv, check_aggregation
 from .priors import Prior, TemporalPrior, dense_to_edges
 
@@ -33,7 +33,7 @@ __all__ = ["GCM", "SPARSE_FROM"]
 #: ``python -m gcmlite.bench`` (the dense/sparse crossover); see the README.
 SPARSE_FROM = 40_000
 
-FORMS = ("auto", "dense", "sparse")
+FORMS = ("auto", "dense", "sparse", "shifted")
 
 
 class GCM(nn.Module):
@@ -50,8 +50,10 @@ class GCM(nn.Module):
             GCM; with a spatial prior of larger radius it is FlatGlobal. Default: all.
         aggregation: ``"sum"``, ``"mean"`` or ``"max"`` (sum for cartpole and concentration,
             mean for navigation in the paper).
-        form: ``"dense"``, ``"sparse"`` or ``"auto"`` (sparse for priors with a native sparse
-            face once B * T * M >= SPARSE_FROM, dense otherwise). Same numbers either way.
+        form: how neighbourhoods reach the GNN: ``"dense"`` (masked matmul), ``"sparse"``
+            (edge list), ``"shifted"`` (fixed look-backs; temporal prior only) or ``"auto"``:
+            shifted where the prior has that face, else sparse for priors with a native sparse
+            face once B * T * M >= SPARSE_FROM, else dense. Same numbers whichever is used.
         max_vertices: optional bound on an episode's length; going past it raises an error
             rather than silently forgetting. None: unbounded.
     """
@@ -100,7 +102,8 @@ class GCM(nn.Module):
         neighbours = self.neighbourhoods(v)
         h, cache = x, []
         for h_index, layer in enumerate(self.graph_layers):
-            keys = torch.cat([state.z[h_index], h], dim=1)  # (B, N + T, F_h): stored, then new
+            stored = state.z[h_index]
+            keys = torch.cat([stored, h], dim=1) if stored.shape[1] else h  # (B, N + T, F_h): stored, then new
             cache.append(keys)
             h = layer(h, keys, neighbours)  # (B, T, hidden)
         for layer in self.dense_layers:
@@ -112,9 +115,13 @@ class GCM(nn.Module):
         B, M = v.time.shape
         form = self.form
         if form == "auto":
-            form = "sparse" if self.prior.sparse_native and B * v.num_new * M >= SPARSE_FROM else "dense"
+            if hasattr(self.prior, "shifts"):
+                form = "shifted"
+            else:
+                form = "sparse" if self.prior.sparse_native and B * v.num_new * M >= SPARSE_FROM else "dense"
         neighbours = self.prior(v, form)
-        check_causal(neighbours, v, type(self.prior).__name__)
+        if not isinstance(neighbours, Shifts):  # look-backs within an episode are causal by construction
+            check_causal(neighbours, v, type(self.prior).__name__)
         return neighbours
 
     @torch.no_grad()
@@ -127,6 +134,8 @@ class GCM(nn.Module):
         state, start = self._check(x, state, start)
         v, _ = build_vertices(state, x, start)
         e = self.neighbourhoods(v)
+        if isinstance(e, Shifts):
+            e = self.prior.sparse(v)
         e = e if isinstance(e, Edges) else dense_to_edges(e)
         if e.weight is not None:
             keep = e.weight != 0

@@ -28,7 +28,7 @@ from dataclasses import dataclass, fields
 import torch
 from torch import Tensor
 
-__all__ = ["GraphState", "Vertices", "Edges", "build_vertices"]
+__all__ = ["GraphState", "Vertices", "Edges", "Shifts", "build_vertices"]
 
 
 @dataclass
@@ -114,6 +114,16 @@ class Edges:
 
     def __len__(self) -> int:
         return self.batch.shape[0]
+
+
+@dataclass
+class Shifts:
+    """Neighbourhoods at fixed look-backs, the natural form of the temporal prior: the t-th new
+    vertex links to the vertex ``offsets[j]`` columns before it wherever ``valid[b, t, j]``.
+    Aggregating is then a sum of shifted copies of the keys, with no gather or scatter."""
+
+    offsets: tuple[int, ...]
+    valid: Tensor  # (B, T, C) bool
 
 
 @dataclass

@@ -3,13 +3,15 @@
     z_t^h = \\sigma\\big( W_1^h z_t^{h-1} + b^h
                         + W_2^h \\, \\mathrm{agg}(\\{ z_i^{h-1} \\mid i \\in N(o_t) \\}) \\big)
 
-The neighbourhood N(o_t) arrives in one of two forms that give the same numbers:
+The neighbourhood N(o_t) arrives in one of three forms that give the same numbers:
 
 - dense: a (B, T, M) tensor, entry [b, t, i] = 1 when vertex i is a neighbour of new vertex t
   (or the learned prior's straight-through weight); aggregation is a masked matrix product,
   fast when T * M is small;
 - sparse: an :class:`~gcmlite.graph.Edges` list; aggregation gathers the |E| neighbour rows and
-  adds them up with ``index_add`` / ``scatter_reduce``, fast for long episodes and bounded priors.
+  adds them up with ``index_add`` / ``scatter_reduce``, fast for long episodes and bounded priors;
+- shifted: a :class:`~gcmlite.graph.Shifts` (fixed look-backs, the temporal prior); aggregation
+  adds shifted slices of the keys, the cheapest of the three when it applies.
 
 An empty neighbourhood aggregates to the zero vector for every aggregation, so the layer
 decomposes into the MLP sigma(W_1 z + b), as the paper notes.
@@ -19,9 +21,9 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from .graph import Edges
+from .graph import Edges, Shifts
 
-__all__ = ["GraphConv", "aggregate_dense", "aggregate_sparse", "AGGREGATIONS"]
+__all__ = ["GraphConv", "aggregate_dense", "aggregate_sparse", "aggregate_shifts", "AGGREGATIONS"]
 
 AGGREGATIONS = ("sum", "mean", "max")
 
@@ -78,6 +80,31 @@ def aggregate_sparse(edges: Edges, keys: Tensor, num_queries: int, aggregation: 
     return out.reshape(B, num_queries, F)
 
 
+def aggregate_shifts(shifts: Shifts, keys: Tensor, num_queries: int, aggregation: str) -> Tensor:
+    """agg over fixed look-backs (the temporal prior); keys (B, M, F) -> (B, T, F)."""
+    check_aggregation(aggregation)
+    T, cmax = num_queries, max(shifts.offsets)
+    if keys.shape[1] - T < cmax:  # too few stored columns to look back on: pad (never read)
+        keys = nn.functional.pad(keys, (0, 0, cmax - (keys.shape[1] - T), 0))
+    M = keys.shape[1]
+    valid = shifts.valid[..., None]  # (B, T, C, 1)
+    looked = [keys[:, M - T - c:M - c] for c in shifts.offsets]  # each (B, T, F): c steps back
+    if aggregation == "max":
+        out = None
+        for j, k in enumerate(looked):
+            k = k.masked_fill(~valid[:, :, j], float("-inf"))
+            out = k if out is None else torch.maximum(out, k)
+        return torch.where(valid.any(dim=2), out, torch.zeros_like(out))
+    w = valid.to(keys.dtype)
+    total = looked[0] * w[:, :, 0]
+    for j in range(1, len(looked)):
+        total = total + looked[j] * w[:, :, j]
+    if aggregation == "mean":
+        degree = w.sum(dim=2)  # (B, T, 1)
+        total = total / torch.where(degree != 0, degree, torch.ones_like(degree))
+    return total
+
+
 class GraphConv(nn.Module):
     """One 1-GNN layer (Eq. 3): root weights W_1, b and neighbourhood weights W_2.
 
@@ -89,7 +116,7 @@ class GraphConv(nn.Module):
 
     ``forward(queries, keys, neighbours)``: queries (B, T, in) are z^{h-1} of the new vertices,
     keys (B, M, in) are z^{h-1} of every vertex they may link to, and neighbours is a dense
-    (B, T, M) tensor or an :class:`Edges` list. Returns (B, T, out).
+    (B, T, M) tensor, an :class:`Edges` list or a :class:`Shifts`. Returns (B, T, out).
     """
 
     def __init__(self, in_size: int, out_size: int, aggregation: str = "sum", activation=torch.tanh):
@@ -101,11 +128,17 @@ class GraphConv(nn.Module):
 
     def forward(self, queries: Tensor, keys: Tensor, neighbours: Tensor | Edges) -> Tensor:
         T = queries.shape[1]
-        if isinstance(neighbours, Edges):
+        if isinstance(neighbours, Shifts):
+            agg = aggregate_shifts(neighbours, keys, T, self.aggregation)
+        elif isinstance(neighbours, Edges):
             agg = aggregate_sparse(neighbours, keys, T, self.aggregation)
         else:
             agg = aggregate_dense(neighbours, keys, self.aggregation)
-        return self.activation(self.root(queries) + self.neighbour(agg))  # (B, T, out)
+        # W_1 z + b + W_2 agg in one fused multiply-add (one pass over memory fewer than
+        # adding two linear layers' outputs; the same numbers).
+        root = self.root(queries)  # (B, T, out)
+        out = torch.addmm(root.reshape(-1, root.shape[-1]), agg.reshape(-1, agg.shape[-1]), self.neighbour.weight.t())
+        return self.activation(out.reshape(root.shape))  # (B, T, out)
 
     def extra_repr(self) -> str:
         return f"{self.root.in_features}, {self.root.out_features}, aggregation={self.aggregation!r}"

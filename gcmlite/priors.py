@@ -25,7 +25,7 @@ from typing import Callable, Sequence
 import torch
 from torch import Tensor, nn
 
-from .graph import Edges, Vertices
+from .graph import Edges, Shifts, Vertices
 
 __all__ = [
     "Prior", "EmptyPrior", "DensePrior", "TemporalPrior", "SpatialPrior", "LatentPrior",
@@ -78,7 +78,12 @@ class Prior(nn.Module):
             raise NotImplementedError(f"{type(self).__name__} must override dense() or sparse()")
         return dense_to_edges(self.dense(v))
 
-    def forward(self, v: Vertices, form: str = "dense") -> Tensor | Edges:
+    def forward(self, v: Vertices, form: str = "dense") -> Tensor | Edges | Shifts:
+        if form == "shifted":
+            if not hasattr(self, "shifts"):
+                raise ValueError(f"{type(self).__name__} has no shifted form (only fixed look-backs, "
+                                 "the temporal prior, do); use form='dense' or 'sparse'")
+            return self.shifts(v)
         return self.sparse(v) if form == "sparse" else self.dense(v)
 
     def __or__(self, other: "Prior") -> "UnionPrior":
@@ -147,6 +152,10 @@ class TemporalPrior(Prior):
         b, q, j = ok.nonzero(as_tuple=True)
         key = (M - T) + q - c[j]
         return Edges(b, q, key)
+
+    def shifts(self, v: Vertices) -> Shifts:
+        c = torch.tensor(self.offsets, device=v.obs.device)
+        return Shifts(self.offsets, v.time[:, -v.num_new:, None] >= c)  # (B, T, C)
 
     def dense(self, v: Vertices) -> Tensor:
         T = v.num_new

@@ -179,14 +179,45 @@ def test_flat_gcm_has_one_graph_layer():
     assert not torch.allclose(y2[:, 4], y[:, 4])
 
 
-def test_auto_form_picks_sparse_for_long_bounded_episodes():
-    gcm = g.GCM(2, 4, g.TemporalPrior((1, 2)))
-    v, _ = g.graph.build_vertices(gcm.initial_state(1), torch.randn(1, 1000, 2), torch.ones(1, 1000, dtype=torch.bool))
-    assert isinstance(gcm.neighbourhoods(v), g.Edges)
-    gcm_dense = g.GCM(2, 4, g.DensePrior())
-    assert isinstance(gcm_dense.neighbourhoods(v), torch.Tensor)
-    v, _ = g.graph.build_vertices(gcm.initial_state(1), torch.randn(1, 10, 2), torch.ones(1, 10, dtype=torch.bool))
-    assert isinstance(gcm.neighbourhoods(v), torch.Tensor)
+def test_auto_form_choice():
+    long, short = torch.randn(1, 1000, 2), torch.randn(1, 10, 2)
+    s0 = g.GCM(2, 4).initial_state(1)
+    v_long = g.graph.build_vertices(s0, long, torch.zeros(1, 1000, dtype=torch.bool))[0]
+    v_short = g.graph.build_vertices(s0, short, torch.zeros(1, 10, dtype=torch.bool))[0]
+    temporal = g.GCM(2, 4, g.TemporalPrior((1, 2)))
+    assert isinstance(temporal.neighbourhoods(v_long), g.Shifts)
+    assert isinstance(temporal.neighbourhoods(v_short), g.Shifts)
+    bounded = g.GCM(2, 4, g.TemporalPrior(1) | g.EmptyPrior())  # sparse-native, no shifted face
+    assert isinstance(bounded.neighbourhoods(v_long), g.Edges)
+    assert isinstance(bounded.neighbourhoods(v_short), torch.Tensor)
+    assert isinstance(g.GCM(2, 4, g.DensePrior()).neighbourhoods(v_long), torch.Tensor)
+
+
+@pytest.mark.parametrize("prior_name", ["temporal", "temporal_far"])
+@pytest.mark.parametrize("aggregation", ["sum", "mean", "max"])
+def test_shifted_form_equals_dense(prior_name, aggregation):
+    x, start = episode_batch()
+    dense, shifted = make(prior_name, "dense", aggregation), make(prior_name, "shifted", aggregation)
+    shifted.load_state_dict(dense.state_dict())
+    s0 = dense.initial_state(3)
+    yd, _ = dense(x, s0, start)
+    ys, _ = shifted(x, s0, start)
+    torch.testing.assert_close(yd, ys, atol=1e-5, rtol=1e-5)
+    gd = torch.autograd.grad(yd.square().sum(), list(dense.parameters()))
+    gs = torch.autograd.grad(ys.square().sum(), list(shifted.parameters()))
+    for a, b in zip(gd, gs):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+    # one step at a time on a short stored past (fewer stored columns than the look-back)
+    state, steps = s0, []
+    for t in range(x.shape[1]):
+        y_t, state = shifted(x[:, t:t + 1], state, start[:, t:t + 1])
+        steps.append(y_t)
+    torch.testing.assert_close(torch.cat(steps, 1), yd, atol=1e-5, rtol=1e-5)
+
+
+def test_shifted_form_needs_a_temporal_prior():
+    with pytest.raises(ValueError, match="DensePrior has no shifted form"):
+        g.GCM(2, 4, g.DensePrior(), form="shifted")(torch.randn(1, 3, 2))
 
 
 @pytest.mark.parametrize("prior_name", ["temporal", "dense", "learned", "spatial"])

@@ -1,0 +1,153 @@
+"""Benchmarks of the core, printed as ratios measured side by side in one run.
+
+    python -m gcmlite.bench                 # all three, writes data/bench_core.json
+    python -m gcmlite.bench --quick         # fewer repeats (a smoke run)
+
+1. Step latency of GCM (temporal prior {t-1, t-2}, |z| = 32) with t = 1000 stored vertices
+   divided by t = 10, against the same ratio for a memory that recomputes the whole graph
+   each step (as a GNN without cached embeddings must).
+2. Forward + backward over B = 32 episodes of T = 200, |z| = 32: GCM (temporal {t-1, t-2})
+   time divided by ``torch.nn.LSTM`` of the same hidden size.
+3. Dense against sparse GCM over T in {50, 200, 1000, 5000} (one episode, temporal prior):
+   where the crossover lies, which sets ``gcmlite.gcm.SPARSE_FROM`` for ``form="auto"``.
+
+The machine is shared and noisy: every comparison interleaves its contenders, repeats, and
+reports medians. Timings are wall-clock on one thread (``torch.set_num_threads(1)``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import subprocess
+import time
+from pathlib import Path
+
+import torch
+
+from .gcm import GCM, SPARSE_FROM
+from .priors import TemporalPrior
+
+HIDDEN = 32
+FEATURES = 4
+
+
+def median_times(fns: dict, repeats: int, inner: int = 1) -> dict:
+    """Run each function ``inner`` times per round, rounds interleaved; median seconds per call."""
+    for fn in fns.values():  # warm up
+        fn()
+    samples = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(inner):
+                fn()
+            samples[name].append((time.perf_counter() - t0) / inner)
+    return {name: statistics.median(s) for name, s in samples.items()}
+
+
+def step_latency(repeats: int) -> dict:
+    torch.manual_seed(0)
+    gcm = GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)))
+    x1 = torch.randn(1, 1, FEATURES)
+    fns = {}
+    with torch.inference_mode():
+        for t in (10, 1000):
+            history = torch.randn(1, t, FEATURES)
+            _, state = gcm(history)
+            fns[f"cached t={t}"] = lambda s=state: gcm(x1, s)
+            whole = torch.cat([history, x1], dim=1)
+            fns[f"recompute t={t}"] = lambda w=whole: gcm(w)
+        times = median_times(fns, repeats, inner=20)
+    return {
+        "seconds": times,
+        "cached_ratio_1000_over_10": times["cached t=1000"] / times["cached t=10"],
+        "recompute_ratio_1000_over_10": times["recompute t=1000"] / times["recompute t=10"],
+    }
+
+
+def gcm_vs_lstm(repeats: int) -> dict:
+    torch.manual_seed(0)
+    B, T = 32, 200
+    x = torch.randn(B, T, FEATURES)
+    gcm = GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)))
+    lstm = torch.nn.LSTM(FEATURES, HIDDEN, batch_first=True)
+
+    def run_gcm():
+        y, _ = gcm(x)
+        y.square().mean().backward()
+
+    def run_lstm():
+        y, _ = lstm(x)
+        y.square().mean().backward()
+
+    times = median_times({"gcm": run_gcm, "lstm": run_lstm}, repeats)
+    return {"seconds": times, "gcm_over_lstm": times["gcm"] / times["lstm"], "form": _form(gcm, B, T)}
+
+
+def _form(gcm: GCM, B: int, T: int) -> str:
+    return "sparse" if gcm.prior.sparse_native and B * T * T >= SPARSE_FROM else "dense"
+
+
+def dense_vs_sparse(repeats: int, lengths=(50, 200, 1000, 5000)) -> dict:
+    torch.manual_seed(0)
+    rows = []
+    for T in lengths:
+        dense = GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)), form="dense")
+        sparse = GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)), form="sparse")
+        sparse.load_state_dict(dense.state_dict())
+        x = torch.randn(1, T, FEATURES)
+        with torch.inference_mode():
+            times = median_times({"dense": lambda: dense(x), "sparse": lambda: sparse(x)},
+                                 max(3, repeats // (1 + T // 1000)))
+        rows.append({"T": T, "entries": T * T, **times, "dense_over_sparse": times["dense"] / times["sparse"]})
+    return {"rows": rows, "sparse_from": SPARSE_FROM}
+
+
+def git_revision() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              check=True, cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="fewer repeats: a smoke run, noisier")
+    parser.add_argument("--out", default=None, help="write the results as JSON here")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    repeats = 5 if args.quick else 25
+    result = {
+        "step_latency": step_latency(repeats),
+        "gcm_vs_lstm": gcm_vs_lstm(repeats),
+        "dense_vs_sparse": dense_vs_sparse(repeats),
+        "config": {"hidden": HIDDEN, "features": FEATURES, "repeats": repeats, "threads": 1,
+                   "torch": torch.__version__, "python": platform.python_version(),
+                   "machine": platform.machine(), "git": git_revision()},
+    }
+    s, c = result["step_latency"], result["gcm_vs_lstm"]
+    print("1. step latency, temporal {t-1, t-2}, |z| = 32 (median seconds per step)")
+    for name, sec in s["seconds"].items():
+        print(f"   {name:<18} {sec * 1e6:9.1f} us")
+    print(f"   cached    t=1000 / t=10: {s['cached_ratio_1000_over_10']:.2f}   (target <= 1.5)")
+    print(f"   recompute t=1000 / t=10: {s['recompute_ratio_1000_over_10']:.2f}")
+    print(f"2. forward + backward, B=32, T=200, |z|=32 ({c['form']} GCM)")
+    print(f"   GCM {c['seconds']['gcm'] * 1e3:.2f} ms, LSTM {c['seconds']['lstm'] * 1e3:.2f} ms, "
+          f"GCM / LSTM = {c['gcm_over_lstm']:.2f}   (target <= 0.5)")
+    print("3. dense vs sparse GCM forward, one episode, temporal {t-1, t-2}")
+    for r in result["dense_vs_sparse"]["rows"]:
+        print(f"   T={r['T']:>5}  B*T*M={r['entries']:>9}  dense {r['dense'] * 1e3:8.2f} ms  "
+              f"sparse {r['sparse'] * 1e3:8.2f} ms  dense/sparse {r['dense_over_sparse']:6.2f}")
+    print(f"   form='auto' switches to sparse at B*T*M >= {SPARSE_FROM}")
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.out}")
+    return result
+
+
+if __name__ == "__main__":
+    main()
