@@ -8,8 +8,9 @@
    each step (as a GNN without cached embeddings must).
 2. Forward + backward over B = 32 episodes of T = 200, |z| = 32: GCM (temporal {t-1, t-2})
    time divided by ``torch.nn.LSTM`` of the same hidden size.
-3. Dense against sparse GCM over T in {50, 200, 1000, 5000} (one episode, temporal prior):
-   where the crossover lies, which sets ``gcmlite.gcm.SPARSE_FROM`` for ``form="auto"``.
+3. Dense against sparse (and shifted) GCM over T in {50, 200, 1000, 5000} (one episode,
+   temporal prior): where the crossover lies, which sets ``gcmlite.gcm.SPARSE_FROM`` for
+   ``form="auto"``.
 
 The machine is shared and noisy: every comparison interleaves its contenders, repeats, and
 reports medians. Timings are wall-clock on one thread (``torch.set_num_threads(1)``).
@@ -83,23 +84,20 @@ def gcm_vs_lstm(repeats: int) -> dict:
         y.square().mean().backward()
 
     times = median_times({"gcm": run_gcm, "lstm": run_lstm}, repeats)
-    return {"seconds": times, "gcm_over_lstm": times["gcm"] / times["lstm"], "form": _form(gcm, B, T)}
-
-
-def _form(gcm: GCM, B: int, T: int) -> str:
-    return "sparse" if gcm.prior.sparse_native and B * T * T >= SPARSE_FROM else "dense"
+    return {"seconds": times, "gcm_over_lstm": times["gcm"] / times["lstm"]}
 
 
 def dense_vs_sparse(repeats: int, lengths=(50, 200, 1000, 5000)) -> dict:
+    """GCM forward over one episode of length T in each neighbourhood form (same weights)."""
     torch.manual_seed(0)
     rows = []
     for T in lengths:
-        dense = GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)), form="dense")
-        sparse = GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)), form="sparse")
-        sparse.load_state_dict(dense.state_dict())
+        models = {form: GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)), form=form) for form in ("dense", "sparse", "shifted")}
+        for m in models.values():
+            m.load_state_dict(models["dense"].state_dict())
         x = torch.randn(1, T, FEATURES)
         with torch.inference_mode():
-            times = median_times({"dense": lambda: dense(x), "sparse": lambda: sparse(x)},
+            times = median_times({form: (lambda m=m: m(x)) for form, m in models.items()},
                                  max(3, repeats // (1 + T // 1000)))
         rows.append({"T": T, "entries": T * T, **times, "dense_over_sparse": times["dense"] / times["sparse"]})
     return {"rows": rows, "sparse_from": SPARSE_FROM}
@@ -117,13 +115,15 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer repeats: a smoke run, noisier")
     parser.add_argument("--out", default=None, help="write the results as JSON here")
+    parser.add_argument("--lengths", type=int, nargs="+", default=[50, 200, 1000, 5000],
+                        help="episode lengths T for the dense/sparse sweep")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     repeats = 5 if args.quick else 25
     result = {
         "step_latency": step_latency(repeats),
         "gcm_vs_lstm": gcm_vs_lstm(repeats),
-        "dense_vs_sparse": dense_vs_sparse(repeats),
+        "dense_vs_sparse": dense_vs_sparse(repeats, tuple(args.lengths)),
         "config": {"hidden": HIDDEN, "features": FEATURES, "repeats": repeats, "threads": 1,
                    "torch": torch.__version__, "python": platform.python_version(),
                    "machine": platform.machine(), "git": git_revision()},
@@ -134,14 +134,16 @@ def main(argv=None) -> dict:
         print(f"   {name:<18} {sec * 1e6:9.1f} us")
     print(f"   cached    t=1000 / t=10: {s['cached_ratio_1000_over_10']:.2f}   (target <= 1.5)")
     print(f"   recompute t=1000 / t=10: {s['recompute_ratio_1000_over_10']:.2f}")
-    print(f"2. forward + backward, B=32, T=200, |z|=32 ({c['form']} GCM)")
+    print("2. forward + backward, B=32, T=200, |z|=32 (GCM in its default form)")
     print(f"   GCM {c['seconds']['gcm'] * 1e3:.2f} ms, LSTM {c['seconds']['lstm'] * 1e3:.2f} ms, "
           f"GCM / LSTM = {c['gcm_over_lstm']:.2f}   (target <= 0.5)")
-    print("3. dense vs sparse GCM forward, one episode, temporal {t-1, t-2}")
+    print("3. GCM forward over one episode, temporal {t-1, t-2}, in each neighbourhood form")
     for r in result["dense_vs_sparse"]["rows"]:
         print(f"   T={r['T']:>5}  B*T*M={r['entries']:>9}  dense {r['dense'] * 1e3:8.2f} ms  "
-              f"sparse {r['sparse'] * 1e3:8.2f} ms  dense/sparse {r['dense_over_sparse']:6.2f}")
-    print(f"   form='auto' switches to sparse at B*T*M >= {SPARSE_FROM}")
+              f"sparse {r['sparse'] * 1e3:8.2f} ms  shifted {r['shifted'] * 1e3:8.2f} ms  "
+              f"dense/sparse {r['dense_over_sparse']:6.2f}")
+    print(f"   form='auto': shifted for temporal priors; for other bounded priors sparse from "
+          f"B*T*M >= {SPARSE_FROM}, dense below")
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(result, indent=2) + "\n")

@@ -187,7 +187,9 @@ class SpatialPrior(Prior):
 
     def dense(self, v: Vertices) -> Tensor:
         p = select(v.obs, self.position)  # (B, M, P)
-        d = torch.cdist(p[:, -v.num_new:], p)  # (B, T, M), within each row (episode) only
+        # Exact distances: cdist's default switches to a faster matmul formula past 25 points,
+        # whose rounding flips pairs that lie near the radius.
+        d = torch.cdist(p[:, -v.num_new:], p, compute_mode="donot_use_mm_for_euclid_dist")  # (B, T, M)
         return (d <= self.radius) & v.candidates()
 
     def extra_repr(self) -> str:
@@ -222,7 +224,7 @@ class LatentPrior(Prior):
             unit = nn.functional.normalize(e, dim=-1)
             d = 1 - unit[:, -v.num_new:] @ unit.transpose(1, 2)  # (B, T, M)
         else:
-            d = torch.cdist(q, e)
+            d = torch.cdist(q, e, compute_mode="donot_use_mm_for_euclid_dist")
         return (d < self.threshold) & v.candidates()
 
     def extra_repr(self) -> str:
@@ -254,6 +256,9 @@ class IdentityPrior(Prior):
         if self.ignore is not None:  # a(o_i) = b(o_t) = ignore is no match (checking a suffices)
             same &= ~(ka == self.ignore).all(dim=-1)[:, None, :]
         return same & v.candidates()
+
+    def extra_repr(self) -> str:
+        return f"a={self.a!r}, b={self.b!r}, ignore={self.ignore!r}"
 
 
 class VertexPrior(Prior):
@@ -292,6 +297,8 @@ class VertexPrior(Prior):
         if isinstance(n, tuple):  # torch.where / nonzero(as_tuple=True)
             n = n[0]
         n = torch.as_tensor(n)
+        if n.is_floating_point() or n.is_complex():
+            raise ValueError(f"{type(self).__name__}: neighbour indices must be integers; got dtype {n.dtype}")
         if n.dtype == torch.bool:
             if n.shape != (t,):
                 raise ValueError(f"{type(self).__name__}: a bool neighbour mask must have length t-1 = {t}; got {tuple(n.shape)}")

@@ -142,3 +142,17 @@ def test_prior_options_are_checked():
         g.GCM(3, 4, prior=lambda v: None)
     with pytest.raises(NotImplementedError, match="must override dense"):
         neighbours(g.Prior(), EPISODE)
+
+
+def test_spatial_distances_are_exact_on_long_episodes():
+    """Pairs at the radius stay linked however long the episode (no matmul rounding)."""
+    steps = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+    walk = 3.0 + 0.2 * torch.cumsum(steps[torch.randint(0, 4, (60,), generator=torch.Generator().manual_seed(0))], 0)
+    mask = g.SpatialPrior(0.2, slice(0, 2)).dense(vertices(walk))[0]
+    exact = (walk[:, None] - walk[None]).norm(dim=-1) <= 0.2
+    assert torch.equal(mask, exact.tril(-1))
+
+
+def test_vertex_prior_rejects_fractional_indices():
+    with pytest.raises(ValueError, match="must be integers; got dtype torch.float32"):
+        neighbours(g.VertexPrior(lambda V: torch.tensor([0.7]) if len(V) > 1 else []), EPISODE)

@@ -1,0 +1,32 @@
+# Two commands (see README): `make book` builds and executes the book into HTML,
+# `make test` runs every test. Both set up .venv from the pinned requirements first.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+SCALE ?= quick
+
+.PHONY: book test setup clean
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: requirements.txt pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -r requirements.txt
+	$(BIN)/python -m pip install --quiet --no-deps -e .
+	touch $@
+
+# Executes every chapter at GCMLITE_SCALE=$(SCALE) and builds _build/html, warnings as errors.
+book: setup
+	GCMLITE_SCALE=$(SCALE) MPLBACKEND=Agg $(BIN)/jupyter-book build . -W --keep-going
+	@echo "open _build/html/index.html"
+
+# Unit tests of gcmlite, then every chapter under nbval (its assertions check its claims),
+# then the book build with warnings as errors.
+test: setup
+	$(BIN)/python -m pytest tests
+	GCMLITE_SCALE=quick MPLBACKEND=Agg $(BIN)/python -m pytest --nbval-lax -p no:cacheprovider book/chapters
+	$(MAKE) book SCALE=quick
+
+clean:
+	rm -rf _build
