@@ -84,8 +84,9 @@ def aggregate_shifts(shifts: Shifts, keys: Tensor, num_queries: int, aggregation
     """agg over fixed look-backs (the temporal prior); keys (B, M, F) -> (B, T, F)."""
     check_aggregation(aggregation)
     T, cmax = num_queries, max(shifts.offsets)
-    if keys.shape[1] - T < cmax:  # too few stored columns to look back on: pad (never read)
-        keys = nn.functional.pad(keys, (0, 0, cmax - (keys.shape[1] - T), 0))
+    N = keys.shape[1] - T  # stored columns before the new vertices
+    if N < cmax:  # too few columns to look back on: pad with zeros on the left
+        keys = nn.functional.pad(keys, (0, 0, cmax - N, 0))
     M = keys.shape[1]
     valid = shifts.valid[..., None]  # (B, T, C, 1)
     looked = [keys[:, M - T - c:M - c] for c in shifts.offsets]  # each (B, T, F): c steps back
@@ -95,10 +96,16 @@ def aggregate_shifts(shifts: Shifts, keys: Tensor, num_queries: int, aggregation
             k = k.masked_fill(~valid[:, :, j], float("-inf"))
             out = k if out is None else torch.maximum(out, k)
         return torch.where(valid.any(dim=2), out, torch.zeros_like(out))
+    # A look-back that lands on padding reads zeros, which a sum ignores; masking is only
+    # needed where a real column is not a neighbour (an episode boundary or an empty slot).
+    c = torch.tensor(shifts.offsets, device=keys.device)
+    real = torch.arange(T, device=keys.device)[:, None] >= c - N  # (T, C): not padding
     w = valid.to(keys.dtype)
-    total = looked[0] * w[:, :, 0]
-    for j in range(1, len(looked)):
-        total = total + looked[j] * w[:, :, j]
+    if bool((~shifts.valid & real).any()):
+        looked = [k * w[:, :, j] for j, k in enumerate(looked)]
+    total = looked[0]
+    for k in looked[1:]:
+        total = total + k
     if aggregation == "mean":
         degree = w.sum(dim=2)  # (B, T, 1)
         total = total / torch.where(degree != 0, degree, torch.ones_like(degree))

@@ -195,11 +195,12 @@ def test_auto_form_choice():
 
 @pytest.mark.parametrize("prior_name", ["temporal", "temporal_far"])
 @pytest.mark.parametrize("aggregation", ["sum", "mean", "max"])
-def test_shifted_form_equals_dense(prior_name, aggregation):
-    x, start = episode_batch()
+@pytest.mark.parametrize("rows", [3, 1])  # with episode starts inside the segment, and without
+def test_shifted_form_equals_dense(prior_name, aggregation, rows):
+    x, start = episode_batch(B=rows)
     dense, shifted = make(prior_name, "dense", aggregation), make(prior_name, "shifted", aggregation)
     shifted.load_state_dict(dense.state_dict())
-    s0 = dense.initial_state(3)
+    s0 = dense.initial_state(rows)
     yd, _ = dense(x, s0, start)
     ys, _ = shifted(x, s0, start)
     torch.testing.assert_close(yd, ys, atol=1e-5, rtol=1e-5)
