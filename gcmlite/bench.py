@@ -13,7 +13,7 @@
    ``form="auto"``.
 
 The machine is shared and noisy: every comparison interleaves its contenders, repeats, and
-reports medians. Timings are wall-clock on one thread (``torch.set_num_threads(1)``).
+reports medians. Timings are wall-clock, on one thread unless ``--threads`` says otherwise.
 """
 from __future__ import annotations
 
@@ -115,16 +115,17 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer repeats: a smoke run, noisier")
     parser.add_argument("--out", default=None, help="write the results as JSON here")
-    parser.add_argument("--lengths", type=int, nargs="+", default=[50, 200, 1000, 5000],
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1: least noisy)")
+    parser.add_argument("--lengths", type=int, nargs="+", default=[25, 50, 100, 200, 1000, 5000],
                         help="episode lengths T for the dense/sparse sweep")
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     repeats = 5 if args.quick else 25
     result = {
         "step_latency": step_latency(repeats),
         "gcm_vs_lstm": gcm_vs_lstm(repeats),
         "dense_vs_sparse": dense_vs_sparse(repeats, tuple(args.lengths)),
-        "config": {"hidden": HIDDEN, "features": FEATURES, "repeats": repeats, "threads": 1,
+        "config": {"hidden": HIDDEN, "features": FEATURES, "repeats": repeats, "threads": args.threads,
                    "torch": torch.__version__, "python": platform.python_version(),
                    "machine": platform.machine(), "git": git_revision()},
     }

@@ -31,7 +31,7 @@ __all__ = ["GCM", "SPARSE_FROM"]
 #: With form="auto", a prior whose sparse face is native switches to the sparse GNN once a
 #: dense neighbourhood matrix would have this many entries or more (B * T * M). Measured by
 #: ``python -m gcmlite.bench`` (the dense/sparse crossover); see the README.
-SPARSE_FROM = 40_000
+SPARSE_FROM = 2_500
 
 FORMS = ("auto", "dense", "sparse", "shifted")
 

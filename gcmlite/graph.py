@@ -138,15 +138,22 @@ class Vertices:
             empty slots.
         episode: (B, M) int64, an episode label per column (-1 in empty slots). Edges never
             join columns with different labels.
-        seed: (B, M) int64, a noise seed naming each column's episode (for the learned prior).
         num_new: T; the last T columns are the new vertices whose neighbourhoods are formed.
+        row_seed, row_episode: (B,) the state's noise seed and episode count of each row.
     """
 
     obs: Tensor
     time: Tensor
     episode: Tensor
-    seed: Tensor
     num_new: int
+    row_seed: Tensor
+    row_episode: Tensor
+
+    @property
+    def seed(self) -> Tensor:
+        """(B, M) int64, a noise seed naming each column's episode (for the learned prior):
+        a row's k-th new episode is its (row_episode + k)-th overall."""
+        return mix_seed(self.row_seed[:, None], self.row_episode[:, None] + self.episode.clamp(min=0))
 
     @property
     def num_columns(self) -> int:
@@ -197,12 +204,7 @@ def build_vertices(state: GraphState, x: Tensor, start: Tensor) -> tuple[Vertice
     begin = torch.cat([torch.full((B, N), -1, device=device, dtype=torch.long), begin], dim=1)
     begin = torch.maximum(torch.cummax(begin, dim=1).values, first_stored)
     time = torch.where(episode >= 0, cols[None, :] - begin, -1)
-
-    # A row's k-th new episode is its (state.episode + k)-th overall, which names its noise.
-    seed = state.seed[:, None].expand(B, N + T)
-    episode_number = state.episode[:, None] + episode.clamp(min=0)
-    seed = mix_seed(seed, episode_number)
-    return Vertices(obs, time, episode, seed, T), starts[:, -1]
+    return Vertices(obs, time, episode, T, state.seed, state.episode), starts[:, -1]
 
 
 def mix_seed(seed: Tensor, n: Tensor) -> Tensor:

@@ -141,11 +141,11 @@ class GraphConv(nn.Module):
             agg = aggregate_sparse(neighbours, keys, T, self.aggregation)
         else:
             agg = aggregate_dense(neighbours, keys, self.aggregation)
-        # W_1 z + b + W_2 agg in one fused multiply-add (one pass over memory fewer than
-        # adding two linear layers' outputs; the same numbers).
-        root = self.root(queries)  # (B, T, out)
-        out = torch.addmm(root.reshape(-1, root.shape[-1]), agg.reshape(-1, agg.shape[-1]), self.neighbour.weight.t())
-        return self.activation(out.reshape(root.shape))  # (B, T, out)
+        out = self.root(queries)  # (B, T, out): W_1 z + b
+        # + W_2 agg, accumulated in place by the matrix multiply: the same numbers as adding
+        # the two linear layers' outputs, with one pass over memory fewer.
+        out.view(-1, out.shape[-1]).addmm_(agg.reshape(-1, agg.shape[-1]), self.neighbour.weight.t())
+        return self.activation(out)  # (B, T, out)
 
     def extra_repr(self) -> str:
         return f"{self.root.in_features}, {self.root.out_features}, aggregation={self.aggregation!r}"
