@@ -110,8 +110,8 @@ class GCM(nn.Module):
             h = torch.tanh(layer(h))
         return h, self._next_state(state, cache, v, begun)
 
-    def neighbourhoods(self, v: Vertices) -> Tensor | Edges:
-        """The union of the priors' neighbourhoods of the new vertices, dense or sparse."""
+    def neighbourhoods(self, v: Vertices) -> Tensor | Edges | Shifts:
+        """The neighbourhoods of the new vertices in the form the GNN will use (see ``form``)."""
         B, M = v.time.shape
         form = self.form
         if form == "auto":
@@ -120,8 +120,7 @@ class GCM(nn.Module):
             else:
                 form = "sparse" if self.prior.sparse_native and B * v.num_new * M >= SPARSE_FROM else "dense"
         neighbours = self.prior(v, form)
-        if not isinstance(neighbours, Shifts):  # look-backs within an episode are causal by construction
-            check_causal(neighbours, v, type(self.prior).__name__)
+        check_causal(neighbours, v, type(self.prior).__name__)
         return neighbours
 
     @torch.no_grad()
@@ -171,10 +170,8 @@ class GCM(nn.Module):
             start = torch.zeros(B, T, dtype=torch.bool, device=x.device)
         elif start.shape != (B, T) or start.dtype != torch.bool:
             raise ValueError(f"start must be a (B, T) = {(B, T)} bool tensor; got {tuple(start.shape)} {start.dtype}")
-        if state is None:
+        if state is None:  # every row begins a new episode, in an empty memory
             state = self.initial_state(B, x.device, x.dtype)
-            start = start.clone()
-            start[:, 0] = True
         elif state.batch_size != B:
             raise ValueError(f"state holds {state.batch_size} rows but x has {B}")
         elif state.z[0].shape[-1] != F or len(state.z) != len(self.graph_layers):
@@ -182,10 +179,13 @@ class GCM(nn.Module):
         return state, start
 
 
-def check_causal(neighbours: Tensor | Edges, v: Vertices, name: str) -> None:
+def check_causal(neighbours: Tensor | Edges | Shifts, v: Vertices, name: str) -> None:
     """Refuse edges outside each new vertex's past within its episode (self-edges allowed)."""
     T, M = v.num_new, v.num_columns
-    if isinstance(neighbours, Edges):
+    if isinstance(neighbours, Shifts):  # a look-back of c is in the episode when t >= c
+        c = torch.tensor(neighbours.offsets, device=v.obs.device)
+        bad = (c < 1).any() or (neighbours.valid & (v.time[:, -T:, None] < c)).any()
+    elif isinstance(neighbours, Edges):
         q_col = M - T + neighbours.query
         ep_key = v.episode[neighbours.batch, neighbours.key]
         bad = (neighbours.key > q_col) | (ep_key < 0) | (ep_key != v.episode[neighbours.batch, q_col])

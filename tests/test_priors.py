@@ -130,6 +130,13 @@ def test_gcm_refuses_a_prior_that_links_to_the_future():
     with pytest.raises(ValueError, match="not in the new vertex's past"):
         g.GCM(3, 4, Future(), form="sparse")(torch.randn(1, 4, 3))
 
+    class TooFarBack(g.TemporalPrior):  # claims look-backs that the episode does not have
+        def shifts(self, v):
+            return g.Shifts(self.offsets, torch.ones(v.obs.shape[0], v.num_new, len(self.offsets), dtype=torch.bool))
+
+    with pytest.raises(ValueError, match="not in the new vertex's past"):
+        g.GCM(3, 4, TooFarBack(2))(torch.randn(1, 4, 3))
+
 
 def test_prior_options_are_checked():
     with pytest.raises(ValueError, match="offsets must be positive integers"):
