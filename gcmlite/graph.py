@@ -23,7 +23,7 @@ because its noise is a function of (episode, step), not of a running random stre
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
@@ -77,8 +77,8 @@ class GraphState:
         return GraphState(z, self.length.to(dev), self.seed.to(dev), self.episode.to(dev))
 
     def apply(self, fn) -> "GraphState":
-        return GraphState(*(tuple(fn(t) for t in v) if isinstance(v, tuple) else fn(v)
-                            for v in (getattr(self, f.name) for f in fields(self))))
+        """A new state with ``fn`` applied to every tensor (e.g. ``Tensor.clone``)."""
+        return GraphState(tuple(fn(t) for t in self.z), fn(self.length), fn(self.seed), fn(self.episode))
 
     def trimmed(self) -> "GraphState":
         """Drop leading columns that are empty in every row."""
@@ -213,8 +213,8 @@ def mix_seed(seed: Tensor, n: Tensor) -> Tensor:
 
 
 def hash32(x: Tensor) -> Tensor:
-    """A 32-bit integer hash (the "lowbias32"-style mixer of splitmix fame), elementwise on
-    int64 tensors, kept below 2^32 so products never overflow int64."""
+    """A 32-bit integer hash (two xor-shift-multiply rounds), elementwise on int64 tensors;
+    values are kept below 2^32 so that no product overflows int64."""
     x = x & 0xFFFFFFFF
     x = ((x >> 16) ^ x) * 0x45D9F3B & 0xFFFFFFFF
     x = ((x >> 16) ^ x) * 0x45D9F3B & 0xFFFFFFFF
