@@ -18,15 +18,16 @@ $(VENV)/.installed: requirements.txt pyproject.toml
 
 # Executes every chapter at GCMLITE_SCALE=$(SCALE) and builds _build/html, warnings as errors.
 book: setup
-	GCMLITE_SCALE=$(SCALE) MPLBACKEND=Agg $(BIN)/jupyter-book build . -W --keep-going
+	GCMLITE_SCALE=$(SCALE) $(BIN)/jupyter-book build . -W --keep-going
 	@echo "open _build/html/index.html"
 
 # Unit tests of gcmlite, then every chapter under nbval (its assertions check its claims),
-# then the book build with warnings as errors.
+# then the book build with warnings as errors, and a check that its pages show their figures.
 test: setup
 	$(BIN)/python -m pytest tests
-	GCMLITE_SCALE=quick MPLBACKEND=Agg $(BIN)/python -m pytest --nbval-lax -p no:cacheprovider book/chapters
+	GCMLITE_SCALE=quick $(BIN)/python -m pytest --nbval-lax -p no:cacheprovider book/chapters
 	$(MAKE) book SCALE=quick
+	$(BIN)/python tests/check_book_html.py _build/html
 
 clean:
 	rm -rf _build
