@@ -2,6 +2,7 @@
 
 The core (graph, layers, priors, learned, gcm) depends on torch and numpy only.
 """
+from .baselines import DNC, GRU, GTrXL, LSTM, MLP, count_parameters
 from .gcm import GCM
 from .graph import Edges, GraphState, Shifts, Vertices
 from .layers import GraphConv
@@ -12,6 +13,6 @@ from .priors import (DensePrior, EmptyPrior, IdentityPrior, LatentPrior, Prior, 
 __all__ = [
     "GCM", "GraphState", "Vertices", "Edges", "Shifts", "GraphConv", "Prior", "EmptyPrior", "DensePrior",
     "TemporalPrior", "SpatialPrior", "LatentPrior", "IdentityPrior", "VertexPrior", "UnionPrior",
-    "LearnedPrior",
+    "LearnedPrior", "MLP", "LSTM", "GRU", "GTrXL", "DNC", "count_parameters",
 ]
 __version__ = "0.1.0"

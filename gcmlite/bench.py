@@ -2,6 +2,7 @@
 
     python -m gcmlite.bench                 # all three, writes data/bench_core.json
     python -m gcmlite.bench --quick         # fewer repeats (a smoke run)
+    python -m gcmlite.bench --ppo           # PPO training throughput of every memory model
 
 1. Step latency of GCM (temporal prior {t-1, t-2}, |z| = 32) with t = 1000 stored vertices
    divided by t = 10, against the same ratio for a memory that recomputes the whole graph
@@ -103,6 +104,21 @@ def dense_vs_sparse(repeats: int, lengths=(50, 200, 1000, 5000)) -> dict:
     return {"rows": rows, "sparse_from": SPARSE_FROM}
 
 
+def ppo_throughput(repeats: int, steps: int = 10_240, models=("mlp", "lstm", "gru", "gtrxl", "dnc", "gcm", "gcml")) -> dict:
+    """Environment steps per second of the whole PPO loop on stateless CartPole, |z| = 32,
+    for each memory model; rounds interleave the models; medians over rounds."""
+    from .ppo import PPOConfig, train  # needs gymnasium: imported only for this benchmark
+
+    samples = {m: [] for m in models}
+    for r in range(repeats):
+        for m in models:
+            rows = train(PPOConfig(memory=m, total_steps=steps, seed=r, progress=False, threads=torch.get_num_threads()))["metrics"]
+            # the first iteration pays for start-up; time the rest
+            samples[m].append((rows[-1]["env_steps"] - rows[0]["env_steps"]) / (rows[-1]["seconds"] - rows[0]["seconds"]))
+    sps = {m: statistics.median(v) for m, v in samples.items()}
+    return {"steps_per_second": sps, "ratio_to_mlp": {m: v / sps["mlp"] for m, v in sps.items()}, "steps": steps}
+
+
 def git_revision() -> str:
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
@@ -116,10 +132,14 @@ def main(argv=None) -> dict:
     parser.add_argument("--quick", action="store_true", help="fewer repeats: a smoke run, noisier")
     parser.add_argument("--out", default=None, help="write the results as JSON here")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1: least noisy)")
+    parser.add_argument("--ppo", action="store_true",
+                        help="instead: PPO training throughput of every memory model on stateless CartPole")
     parser.add_argument("--lengths", type=int, nargs="+", default=[25, 50, 100, 200, 1000, 5000],
                         help="episode lengths T for the dense/sparse sweep")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
+    if args.ppo:
+        return _main_ppo(args)
     repeats = 5 if args.quick else 25
     result = {
         "step_latency": step_latency(repeats),
@@ -145,6 +165,22 @@ def main(argv=None) -> dict:
               f"dense/sparse {r['dense_over_sparse']:6.2f}")
     print(f"   form='auto': shifted for temporal priors; for other bounded priors sparse from "
           f"B*T*M >= {SPARSE_FROM}, dense below")
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.out}")
+    return result
+
+
+def _main_ppo(args) -> dict:
+    result = ppo_throughput(1 if args.quick else 3, 2_560 if args.quick else 10_240)
+    result["config"] = {"hidden": HIDDEN, "threads": args.threads, "torch": torch.__version__,
+                        "machine": platform.machine(), "git": git_revision()}
+    print("PPO training throughput, stateless CartPole, |z| = 32 (median env steps per second)")
+    for m, sps in result["steps_per_second"].items():
+        print(f"   {m:<6} {sps:8.0f} steps/s   {result['ratio_to_mlp'][m]:5.2f} x MLP")
+    r = result["ratio_to_mlp"]
+    print(f"   GCM / MLP = {r['gcm']:.2f} (target >= 0.5); GCM / LSTM = {r['gcm'] / r['lstm']:.2f} (target > 1)")
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(result, indent=2) + "\n")

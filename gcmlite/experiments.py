@@ -1,0 +1,143 @@
+"""The paper's experiments at three scales, and the summaries the chapters plot.
+
+    GCMLITE_SCALE=book python -m gcmlite.experiments cartpole      # writes data/cartpole/*.json
+
+Scales (``GCMLITE_SCALE``, default ``quick``):
+
+- quick: what CI and the notebooks run; minutes on 2 CPU cores, still enough to show memory
+  mattering;
+- book: the runs whose results ship in data/ and are plotted in the chapters (3 seeds);
+- paper: the paper's budget, for someone with more machines.
+
+Every run writes one JSON file with its config, the git revision and per-iteration metrics
+(see :func:`gcmlite.ppo.train`).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from .ppo import PPOConfig, train
+
+__all__ = ["scale", "CARTPOLE", "cartpole_runs", "run_all", "load_runs", "confidence_band",
+           "steps_to_reach", "DATA"]
+
+SCALES = ("quick", "book", "paper")
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+def scale() -> str:
+    """The scale named by GCMLITE_SCALE (quick if unset)."""
+    name = os.environ.get("GCMLITE_SCALE", "quick")
+    if name not in SCALES:
+        raise ValueError(f"GCMLITE_SCALE={name!r} is not a scale; choose one of {SCALES}")
+    return name
+
+
+#: Stateless CartPole: which models, how many seeds and steps at each scale.
+CARTPOLE = {
+    "quick": {"models": ("gcm", "mlp"), "seeds": (0,), "total_steps": 100_000},
+    "book": {"models": ("gcm", "mlp", "lstm", "gru", "gtrxl", "dnc", "gcml"), "seeds": (0, 1, 2),
+             "total_steps": 300_000},
+    "paper": {"models": ("gcm", "mlp", "lstm", "gru", "gtrxl", "dnc", "gcml"), "seeds": (0, 1, 2),
+              "total_steps": 2_000_000},
+}
+
+
+def cartpole_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
+    """The PPO configurations of the stateless CartPole experiment at a scale."""
+    s = CARTPOLE[scale_name or scale()]
+    base = base or PPOConfig()
+    return [replace(base, memory=m, seed=seed, total_steps=s["total_steps"], progress=False,
+                    extra={"experiment": "cartpole", "scale": scale_name or scale()})
+            for m in s["models"] for seed in s["seeds"]]
+
+
+def run_path(config: PPOConfig, folder: Path) -> Path:
+    return folder / f"{config.memory}_seed{config.seed}.json"
+
+
+def _run(args):
+    config, path = args
+    result = train(config, out=path)
+    return str(path), result["metrics"][-1]["seconds"]
+
+
+def run_all(configs: list[PPOConfig], folder: str | Path, workers: int = 2, skip_existing: bool = True) -> list[Path]:
+    """Run configurations in ``workers`` processes (one torch thread each); one JSON per run."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    todo = [(c, run_path(c, folder)) for c in configs if not (skip_existing and run_path(c, folder).exists())]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for path, seconds in pool.map(_run, todo):
+            print(f"wrote {path} ({seconds:.0f} s)", flush=True)
+    return [run_path(c, folder) for c in configs]
+
+
+def load_runs(folder: str | Path) -> dict[str, list[dict]]:
+    """{memory: [result, ...]} for every run file in a folder, seeds in order."""
+    runs: dict[str, list[dict]] = {}
+    for path in sorted(Path(folder).glob("*.json")):
+        result = json.loads(path.read_text())
+        runs.setdefault(result["config"]["memory"], []).append(result)
+    for results in runs.values():
+        results.sort(key=lambda r: r["config"]["seed"])
+    return runs
+
+
+def curve(result: dict, key: str = "return_100") -> tuple[np.ndarray, np.ndarray]:
+    """(env steps, metric) of one run, NaN where the metric is not defined yet."""
+    m = result["metrics"]
+    steps = np.array([row["env_steps"] for row in m], dtype=float)
+    values = np.array([np.nan if row[key] is None else row[key] for row in m], dtype=float)
+    return steps, values
+
+
+# Two-sided 90% Student t quantiles t_{0.95, dof} for small samples (dof = seeds - 1).
+T_95 = {1: 6.314, 2: 2.920, 3: 2.353, 4: 2.132, 5: 2.015, 6: 1.943, 7: 1.895, 8: 1.860, 9: 1.833}
+
+
+def confidence_band(results: list[dict], key: str = "return_100"):
+    """Mean over seeds and its 90% confidence interval (Student t), per iteration.
+
+    Returns (steps, mean, low, high); with one seed the band is the curve itself."""
+    curves = [curve(r, key) for r in results]
+    n = min(len(s) for s, _ in curves)
+    steps = curves[0][0][:n]
+    values = np.stack([v[:n] for _, v in curves])  # (seeds, iterations)
+    mean = np.nanmean(values, axis=0)
+    if len(results) < 2:
+        return steps, mean, mean, mean
+    half = T_95[len(results) - 1] * np.nanstd(values, axis=0, ddof=1) / math.sqrt(len(results))
+    return steps, mean, mean - half, mean + half
+
+
+def steps_to_reach(result: dict, threshold: float = 195.0, key: str = "return_100") -> float:
+    """Environment steps until the metric first reaches the threshold (inf if never)."""
+    steps, values = curve(result, key)
+    hit = np.nonzero(values >= threshold)[0]
+    return float(steps[hit[0]]) if len(hit) else math.inf
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description="Run an experiment of the book at GCMLITE_SCALE.")
+    parser.add_argument("experiment", choices=["cartpole"])
+    parser.add_argument("--workers", type=int, default=2, help="parallel runs (one thread each)")
+    parser.add_argument("--out", default=None, help="folder for the run files (default data/<experiment>)")
+    parser.add_argument("--rerun", action="store_true", help="run again even where a file exists")
+    args = parser.parse_args(argv)
+    folder = Path(args.out) if args.out else DATA / args.experiment
+    configs = cartpole_runs()
+    print(f"{args.experiment} at scale {scale()}: {len(configs)} runs into {folder}")
+    run_all(configs, folder, args.workers, skip_existing=not args.rerun)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,85 @@
+"""PPO with memory: replay equals rollout, resets at episode starts, determinism, the env."""
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+
+from gcmlite import envs
+from gcmlite.ppo import MEMORY_MODELS, PPOConfig, gae, train
+
+SMALL = dict(total_steps=3 * 4 * 24, num_envs=4, num_steps=24, update_epochs=2, num_minibatches=2,
+             hidden_size=8, progress=False)
+
+
+def test_stateless_cartpole_is_gymnasiums_cartpole_without_velocities():
+    env = gymnasium.make(envs.STATELESS_CARTPOLE)
+    check_env(env.unwrapped, skip_render_check=True)  # rendering needs pygame, not installed
+    assert env.spec.max_episode_steps == 200 and env.spec.reward_threshold == 195.0
+    assert env.observation_space.shape == (2,)
+    full = gymnasium.make("CartPole-v1")
+    obs, _ = env.reset(seed=3)
+    full_obs, _ = full.reset(seed=3)
+    assert np.array_equal(obs, full_obs[[0, 2]])
+    for a in [0, 1, 1, 0, 1]:
+        obs, r, term, trunc, _ = env.step(a)
+        full_obs, r_full, term_full, _, _ = full.step(a)
+        assert np.array_equal(obs, full_obs[[0, 2]]) and r == r_full and term == term_full
+
+
+@pytest.mark.parametrize("memory", MEMORY_MODELS)
+def test_replay_recomputes_the_rollout_log_probabilities(memory):
+    """With a zero learning rate the parameters never move, so every replay, from every stored
+    mid-episode state and across episode starts inside segments, must give ratio 1."""
+    result = train(PPOConfig(memory=memory, learning_rate=0.0, seed=1, **SMALL))
+    errors = [row["first_ratio_error"] for row in result["metrics"]]
+    assert max(errors) < 1e-5, errors
+    assert sum(row["episodes"] for row in result["metrics"]) > 0  # episodes did end inside segments
+
+
+@pytest.mark.parametrize("memory", ["gcm", "gcml", "lstm"])
+def test_same_seed_same_run(memory):
+    def run(seed):
+        rows = train(PPOConfig(memory=memory, seed=seed, **SMALL))["metrics"]
+        return [{k: v for k, v in r.items() if k != "seconds"} for r in rows]
+
+    assert run(0) == run(0)
+    assert run(0) != run(1)
+
+
+def test_memory_resets_exactly_at_episode_starts():
+    """The rollout's start flags are True exactly on the first step of each episode."""
+    from gcmlite.ppo import Agent, Carry, collect, make_envs, make_memory
+
+    config = PPOConfig(memory="gcm", num_envs=3, hidden_size=8, progress=False)
+    vec = make_envs(config)
+    obs, _ = vec.reset(seed=0)
+    agent = Agent(make_memory(config, 2), 2)
+    carry = Carry(torch.as_tensor(obs), torch.ones(3, dtype=torch.bool), agent.memory.initial_state(3),
+                  np.zeros(3), np.zeros(3, dtype=int))
+    batch, carry, finished = collect(agent, vec, carry, 60, torch.Generator().manual_seed(0))
+    start, done = batch["start"], batch["done"].bool()  # (T, N)
+    assert start[0].all() and torch.equal(start[1:], done[:-1])
+    assert done.any()
+    # and the memory really starts afresh there: the state after the segment holds exactly the
+    # steps since each environment's last start
+    since_start = [int(60 - torch.nonzero(start[:, n]).max()) for n in range(3)]
+    assert carry.state.length.tolist() == since_start
+    lengths = [length for _, length in finished]
+    assert all(1 <= n <= 200 for n in lengths)
+
+
+def test_gae_stops_at_episode_ends():
+    rewards = torch.ones(4, 1)
+    values = torch.zeros(4, 1)
+    next_values = torch.zeros(4, 1)
+    dones = torch.tensor([[0.0], [1.0], [0.0], [0.0]])
+    adv = gae(rewards, values, next_values, dones, gamma=0.5, lam=1.0)
+    torch.testing.assert_close(adv[:, 0], torch.tensor([1.5, 1.0, 1.5, 1.0]))
+
+
+def test_bad_config():
+    with pytest.raises(ValueError, match="unknown memory 'rnn'"):
+        train(PPOConfig(memory="rnn", **SMALL))
+    with pytest.raises(ValueError, match="must be a multiple of num_minibatches"):
+        train(PPOConfig(memory="gcm", **{**SMALL, "num_minibatches": 3}))
