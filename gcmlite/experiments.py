@@ -44,7 +44,7 @@ def scale() -> str:
 #: Stateless CartPole: which models, how many seeds and steps at each scale.
 CARTPOLE = {
     "quick": {"models": ("gcm", "mlp"), "seeds": (0,), "total_steps": 100_000},
-    "book": {"models": ("gcm", "mlp", "lstm", "gru", "gtrxl", "dnc", "gcml"), "seeds": (0, 1, 2),
+    "book": {"models": ("gcm", "mlp", "lstm", "gru", "gtrxl", "gcml", "dnc"), "seeds": (0, 1, 2),
              "total_steps": 300_000},
     "paper": {"models": ("gcm", "mlp", "lstm", "gru", "gtrxl", "dnc", "gcml"), "seeds": (0, 1, 2),
               "total_steps": 2_000_000},
