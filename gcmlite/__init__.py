@@ -1,6 +1,7 @@
 """gcmlite: graph convolutional memory (Morad et al., ICLR 2022) in plain PyTorch.
 
-The core (graph, layers, priors, learned, gcm) depends on torch and numpy only.
+The core (graph, layers, priors, learned, gcm) and the baselines depend on torch and numpy
+only; envs, ppo and experiments need gymnasium (and tqdm), plots needs matplotlib.
 """
 from .baselines import DNC, GRU, GTrXL, LSTM, MLP, count_parameters
 from .gcm import GCM
