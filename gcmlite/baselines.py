@@ -34,6 +34,7 @@ from dataclasses import dataclass, fields
 import torch
 from torch import Tensor, nn
 
+from .checks import check_segment
 from .learned import positional_encoding
 
 __all__ = ["MLP", "LSTM", "GRU", "GTrXL", "DNC", "MemoryState", "MLPState", "LSTMState", "GRUState",
@@ -162,23 +163,8 @@ def check_input(model: nn.Module, x: Tensor, state: MemoryState | None,
     that names what is wrong.
     """
     name = type(model).__name__
-    if not isinstance(x, Tensor) or x.dim() != 3:
-        got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
-        raise ValueError(f"{name} expects x of shape (B, T, F); got {got}")
-    if not x.is_floating_point():
-        raise TypeError(f"{name} expects floating-point observations; got dtype {x.dtype}")
-    B, T, F = x.shape
-    if F != model.input_size:
-        raise ValueError(f"{name} was built for {model.input_size} features; x has {F} (shape {tuple(x.shape)})")
-    if T < 1:
-        raise ValueError(f"{name} needs at least one step (T >= 1)")
-    if not torch.isfinite(x).all():
-        raise ValueError(f"{name} got a non-finite observation (NaN or inf)")
-    if start is None:
-        start = torch.zeros(B, T, dtype=torch.bool, device=x.device)
-    elif not isinstance(start, Tensor) or start.shape != (B, T) or start.dtype != torch.bool:
-        got = f"{tuple(start.shape)} {start.dtype}" if isinstance(start, Tensor) else type(start).__name__
-        raise ValueError(f"start must be a (B, T) = {(B, T)} bool tensor; got {got}")
+    start = check_segment(name, x, model.input_size, start)
+    B = x.shape[0]
     if state is None:
         return model.initial_state(B, x.device, x.dtype), start
     empty = model.initial_state(1, x.device, x.dtype)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from .checks import check_segment
 from .graph import Edges, GraphState, Shifts, Vertices, build_vertices
 from .layers import GraphConv, check_aggregation
 from .priors import Prior, TemporalPrior, dense_to_edges
@@ -155,21 +156,8 @@ class GCM(nn.Module):
         return GraphState(z, length, state.seed, state.episode + begun)
 
     def _check(self, x: Tensor, state: GraphState | None, start: Tensor | None) -> tuple[GraphState, Tensor]:
-        if not isinstance(x, Tensor) or x.dim() != 3:
-            raise ValueError(f"GCM expects x of shape (B, T, F); got {tuple(x.shape) if isinstance(x, Tensor) else type(x)}")
-        if not x.is_floating_point():
-            raise TypeError(f"GCM expects floating-point observations; got dtype {x.dtype}")
-        B, T, F = x.shape
-        if F != self.input_size:
-            raise ValueError(f"GCM was built for {self.input_size} features; x has {F} (shape {tuple(x.shape)})")
-        if T < 1:
-            raise ValueError("GCM needs at least one step (T >= 1)")
-        if not torch.isfinite(x).all():
-            raise ValueError("GCM got a non-finite observation (NaN or inf)")
-        if start is None:
-            start = torch.zeros(B, T, dtype=torch.bool, device=x.device)
-        elif start.shape != (B, T) or start.dtype != torch.bool:
-            raise ValueError(f"start must be a (B, T) = {(B, T)} bool tensor; got {tuple(start.shape)} {start.dtype}")
+        start = check_segment("GCM", x, self.input_size, start)
+        B, F = x.shape[0], x.shape[2]
         if state is None:  # every row begins a new episode, in an empty memory
             state = self.initial_state(B, x.device, x.dtype)
         elif state.batch_size != B:

@@ -1,0 +1,30 @@
+"""Input checks shared by every memory model: bad input gets an error that names it."""
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+__all__ = ["check_segment"]
+
+
+def check_segment(name: str, x: Tensor, input_size: int, start: Tensor | None) -> Tensor:
+    """Check a call ``memory(x, state, start)``'s x (B, T, F) and start (B, T) bool; return
+    start, all False when None. ``name`` (the model's) begins every message."""
+    if not isinstance(x, Tensor) or x.dim() != 3:
+        got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+        raise ValueError(f"{name} expects x of shape (B, T, F); got {got}")
+    if not x.is_floating_point():
+        raise TypeError(f"{name} expects floating-point observations; got dtype {x.dtype}")
+    B, T, F = x.shape
+    if F != input_size:
+        raise ValueError(f"{name} was built for {input_size} features; x has {F} (shape {tuple(x.shape)})")
+    if T < 1:
+        raise ValueError(f"{name} needs at least one step (T >= 1)")
+    if not torch.isfinite(x).all():
+        raise ValueError(f"{name} got a non-finite observation (NaN or inf)")
+    if start is None:
+        return torch.zeros(B, T, dtype=torch.bool, device=x.device)
+    if not isinstance(start, Tensor) or start.shape != (B, T) or start.dtype != torch.bool:
+        got = f"{tuple(start.shape)} {start.dtype}" if isinstance(start, Tensor) else type(start).__name__
+        raise ValueError(f"start must be a (B, T) = {(B, T)} bool tensor; got {got}")
+    return start
