@@ -219,6 +219,7 @@ def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Gene
 def train(config: PPOConfig, out: str | Path | None = None) -> dict:
     """Train an agent; returns (and writes to ``out`` as JSON) the config, the git revision and
     one row of metrics per iteration. The trained agent is in ``result["agent"]`` (not written)."""
+    revision = git_revision()  # of the code that runs, taken before it does
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     vec = make_envs(config)
@@ -281,7 +282,7 @@ def train(config: PPOConfig, out: str | Path | None = None) -> dict:
     if bar is not None:
         bar.close()
     vec.close()
-    result = {"config": asdict(config), "git": git_revision(), "torch": torch.__version__, "metrics": rows}
+    result = {"config": asdict(config), "git": revision, "torch": torch.__version__, "metrics": rows}
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Path(out).write_text(json.dumps(result, indent=1) + "\n")
