@@ -75,9 +75,12 @@ def run_all(configs: list[PPOConfig], folder: str | Path, workers: int = 2, skip
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     todo = [(c, run_path(c, folder)) for c in configs if not (skip_existing and run_path(c, folder).exists())]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    from tqdm.auto import tqdm
+
+    with ProcessPoolExecutor(max_workers=workers) as pool, tqdm(total=len(todo), unit="run") as bar:
         for path, seconds in pool.map(_run, todo):
-            print(f"wrote {path} ({seconds:.0f} s)", flush=True)
+            bar.write(f"wrote {path} ({seconds:.0f} s)")
+            bar.update(1)
     return [run_path(c, folder) for c in configs]
 
 
