@@ -5,3 +5,4 @@ chapters:
   - file: book/chapters/02_graph_convolution
   - file: book/chapters/03_topological_priors
   - file: book/chapters/04_learned_priors
+  - file: book/chapters/05_memory_models

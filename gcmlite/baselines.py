@@ -163,7 +163,7 @@ def check_input(model: nn.Module, x: Tensor, state: MemoryState | None,
     that names what is wrong.
     """
     name = type(model).__name__
-    start = check_segment(name, x, model.input_size, start)
+    start = check_segment(name, x, model.input_size, start, next(model.parameters()).dtype)
     B = x.shape[0]
     if state is None:
         return model.initial_state(B, x.device, x.dtype), start

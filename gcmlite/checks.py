@@ -7,14 +7,17 @@ from torch import Tensor
 __all__ = ["check_segment"]
 
 
-def check_segment(name: str, x: Tensor, input_size: int, start: Tensor | None) -> Tensor:
+def check_segment(name: str, x: Tensor, input_size: int, start: Tensor | None, dtype: torch.dtype | None = None) -> Tensor:
     """Check a call ``memory(x, state, start)``'s x (B, T, F) and start (B, T) bool; return
-    start, all False when None. ``name`` (the model's) begins every message."""
+    start, all False when None. ``name`` (the model's) begins every message; ``dtype`` is the
+    model's parameter dtype, which x must match."""
     if not isinstance(x, Tensor) or x.dim() != 3:
         got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
         raise ValueError(f"{name} expects x of shape (B, T, F); got {got}")
     if not x.is_floating_point():
         raise TypeError(f"{name} expects floating-point observations; got dtype {x.dtype}")
+    if dtype is not None and x.dtype != dtype:
+        raise TypeError(f"{name}'s parameters are {dtype} but x is {x.dtype}; cast one to the other")
     B, T, F = x.shape
     if F != input_size:
         raise ValueError(f"{name} was built for {input_size} features; x has {F} (shape {tuple(x.shape)})")

@@ -156,7 +156,7 @@ class GCM(nn.Module):
         return GraphState(z, length, state.seed, state.episode + begun)
 
     def _check(self, x: Tensor, state: GraphState | None, start: Tensor | None) -> tuple[GraphState, Tensor]:
-        start = check_segment("GCM", x, self.input_size, start)
+        start = check_segment("GCM", x, self.input_size, start, next(self.parameters()).dtype)
         B, F = x.shape[0], x.shape[2]
         if state is None:  # every row begins a new episode, in an empty memory
             state = self.initial_state(B, x.device, x.dtype)

@@ -25,6 +25,11 @@ def test_integer_observations(gcm):
         gcm(torch.ones(2, 3, 4, dtype=torch.long))
 
 
+def test_observations_of_another_dtype(gcm):
+    with pytest.raises(TypeError, match="parameters are torch.float32 but x is torch.float64"):
+        gcm(torch.randn(2, 3, 4, dtype=torch.float64))
+
+
 @pytest.mark.parametrize("bad", [float("nan"), float("inf")])
 def test_non_finite_observations(gcm, bad):
     x = torch.randn(2, 3, 4)
