@@ -79,7 +79,9 @@ class PPOConfig:
     num_minibatches: int = 1
     """minibatches per pass, split by environment"""
     learning_rate: float = 1e-3
-    """Adam step size, constant"""
+    """Adam step size"""
+    anneal_lr: bool = False
+    """decay the step size linearly to 0 over the run (else constant)"""
     gamma: float = 0.98
     """discount"""
     gae_lambda: float = 0.8
@@ -239,6 +241,8 @@ def train(config: PPOConfig, out: str | Path | None = None) -> dict:
     rows, t0, steps, recent = [], time.perf_counter(), 0, []
     bar = _progress(iterations, config)
     for iteration in range(iterations):
+        if config.anneal_lr:
+            optimizer.param_groups[0]["lr"] = config.learning_rate * (1 - iteration / iterations)
         # 1. Rollout: one memory step per environment step.
         b, carry, finished = collect(agent, vec, carry, T, sampler)
         steps += N * T
