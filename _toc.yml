@@ -6,3 +6,5 @@ chapters:
   - file: book/chapters/03_topological_priors
   - file: book/chapters/04_learned_priors
   - file: book/chapters/05_memory_models
+  - file: book/chapters/06_ppo_with_memory
+  - file: book/chapters/07_stateless_cartpole

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .bench import git_revision
 from .ppo import PPOConfig, train
 
 __all__ = ["scale", "CARTPOLE", "cartpole_runs", "run_all", "load_runs", "confidence_band",
@@ -65,8 +66,8 @@ def run_path(config: PPOConfig, folder: Path) -> Path:
 
 
 def _run(args):
-    config, path = args
-    result = train(config, out=path)
+    config, path, revision = args
+    result = train(config, out=path, revision=revision)
     return str(path), result["metrics"][-1]["seconds"]
 
 
@@ -74,7 +75,9 @@ def run_all(configs: list[PPOConfig], folder: str | Path, workers: int = 2, skip
     """Run configurations in ``workers`` processes (one torch thread each); one JSON per run."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    todo = [(c, run_path(c, folder)) for c in configs if not (skip_existing and run_path(c, folder).exists())]
+    # The revision of the code the workers load now, read once: later commits do not change it.
+    revision = git_revision()
+    todo = [(c, run_path(c, folder), revision) for c in configs if not (skip_existing and run_path(c, folder).exists())]
     from tqdm.auto import tqdm
 
     with ProcessPoolExecutor(max_workers=workers) as pool, tqdm(total=len(todo), unit="run") as bar:

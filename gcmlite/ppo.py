@@ -218,10 +218,11 @@ def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Gene
     return batch, Carry(obs, start, state, ep_return, ep_length), finished
 
 
-def train(config: PPOConfig, out: str | Path | None = None) -> dict:
+def train(config: PPOConfig, out: str | Path | None = None, revision: str | None = None) -> dict:
     """Train an agent; returns (and writes to ``out`` as JSON) the config, the git revision and
-    one row of metrics per iteration. The trained agent is in ``result["agent"]`` (not written)."""
-    revision = git_revision()  # of the code that runs, taken before it does
+    one row of metrics per iteration. The trained agent is in ``result["agent"]`` (not written).
+    ``revision``: that of the code running, if the caller read it when the code was loaded."""
+    revision = revision or git_revision()  # of the code that runs, taken before it does
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     vec = make_envs(config)
