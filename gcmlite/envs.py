@@ -2,6 +2,7 @@
 
     import gcmlite.envs, gymnasium
     env = gymnasium.make("gcmlite/StatelessCartPole-v0")
+    env = gymnasium.make("gcmlite/Concentration-v0", num_cards=8)   # see gcmlite.concentration
 
 Stateless CartPole (the paper's "partially observable cartpole"): gymnasium's own CartPole
 dynamics, rewards and termination (pole beyond 12 degrees, cart beyond 2.4 m), 200-step
@@ -16,7 +17,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
-__all__ = ["StatelessCartPole", "STATELESS_CARTPOLE"]
+__all__ = ["StatelessCartPole", "STATELESS_CARTPOLE", "Concentration", "CONCENTRATION"]
 
 STATELESS_CARTPOLE = "gcmlite/StatelessCartPole-v0"
 
@@ -43,3 +44,5 @@ class StatelessCartPole(CartPoleEnv):
 if STATELESS_CARTPOLE not in gymnasium.registry:
     gymnasium.register(id=STATELESS_CARTPOLE, entry_point=StatelessCartPole, max_episode_steps=200,
                        reward_threshold=195.0)
+
+from .concentration import CONCENTRATION, Concentration  # noqa: E402,F401  (registers the card game)

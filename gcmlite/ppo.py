@@ -39,9 +39,10 @@ from . import envs  # noqa: F401  (registers the environments)
 from .bench import git_revision
 from .gcm import GCM
 from .learned import LearnedPrior
-from .priors import TemporalPrior
+from .priors import DensePrior, EmptyPrior, IdentityPrior, SpatialPrior, TemporalPrior
 
-__all__ = ["PPOConfig", "Agent", "Carry", "collect", "make_memory", "make_envs", "train", "MEMORY_MODELS"]
+__all__ = ["PPOConfig", "Agent", "Carry", "collect", "make_memory", "make_prior", "make_envs", "train",
+           "MEMORY_MODELS", "PRIORS"]
 
 MEMORY_MODELS = ("mlp", "lstm", "gru", "gtrxl", "dnc", "gcm", "gcml")
 
@@ -56,16 +57,27 @@ class PPOConfig:
 
     env_id: str = envs.STATELESS_CARTPOLE
     """gymnasium id of the environment"""
+    env_kwargs: dict = field(default_factory=dict)
+    """keyword arguments of gymnasium.make (e.g. num_cards for the concentration game)"""
     memory: str = "gcm"
     """one of MEMORY_MODELS"""
     hidden_size: int = 32
     """|z| of the memory model"""
+    gcm_prior: str = "temporal"
+    """prior of "gcm": names from PRIORS joined by "+" (a union), e.g. "temporal+identity\""""
     gcm_offsets: tuple[int, ...] = (1, 2)
-    """temporal prior of "gcm": N(o_t) = {t - c for c in gcm_offsets}"""
+    """the temporal prior: N(o_t) = {t - c for c in gcm_offsets}"""
+    identity_keys: tuple[str, str] = ("pointer_value", "flipped_value")
+    """the identity prior links o_i to o_t when part a of o_i equals part b of o_t (a, b: names
+    in the environment's observation layout); empty parts never link"""
+    spatial_radius: float = 1.0
+    """the spatial prior links observations taken within this distance (the "position" part)"""
+    gcm_graph_layers: int | None = None
+    """how many of GCM's two layers are graph layers (1: the paper's FlatLocal); None: both"""
     gcm_aggregation: str = "sum"
     """aggregation of GCM's graph layers"""
     learned_k: int = 5
-    """K of the learned prior of "gcml\""""
+    """K of the learned prior ("gcml", or "learned" in gcm_prior)"""
     seed: int = 0
     """seeds the environments, the networks and the action sampling"""
     total_steps: int = 300_000
@@ -108,13 +120,48 @@ class PPOConfig:
     """free-form notes stored with the results"""
 
 
-def make_memory(config: PPOConfig, obs_size: int) -> nn.Module:
+#: Prior names of ``PPOConfig.gcm_prior``.
+PRIORS = ("empty", "dense", "temporal", "identity", "spatial", "learned")
+
+
+def make_prior(config: PPOConfig, layout: dict[str, slice] | None = None):
+    """The union of the priors named in ``config.gcm_prior``; ``layout`` names the parts of the
+    observation (the environment's ``layout``), which the identity and spatial priors read."""
+    def part(name):
+        if layout is None or name not in layout:
+            raise ValueError(f"prior {config.gcm_prior!r} reads the observation part {name!r}, which the "
+                             f"environment's layout does not have (layout: {sorted(layout or {})})")
+        return layout[name]
+
+    priors = []
+    for name in config.gcm_prior.split("+"):
+        if name == "empty":
+            priors.append(EmptyPrior())
+        elif name == "dense":
+            priors.append(DensePrior())
+        elif name == "temporal":
+            priors.append(TemporalPrior(tuple(config.gcm_offsets)))
+        elif name == "identity":
+            a, b = config.identity_keys
+            priors.append(IdentityPrior(part(a), part(b), ignore=0.0))
+        elif name == "spatial":
+            priors.append(SpatialPrior(config.spatial_radius, part("position")))
+        elif name == "learned":
+            priors.append(LearnedPrior(config.hidden_size, k=config.learned_k))
+        else:
+            raise ValueError(f"unknown prior {name!r} in gcm_prior={config.gcm_prior!r}; choose from {PRIORS}")
+    prior = priors[0]
+    for p in priors[1:]:
+        prior = prior | p
+    return prior
+
+
+def make_memory(config: PPOConfig, obs_size: int, layout: dict[str, slice] | None = None) -> nn.Module:
     """The memory model named by ``config.memory``, with hidden size |z|."""
     h = config.hidden_size
-    if config.memory == "gcm":
-        return GCM(obs_size, h, TemporalPrior(tuple(config.gcm_offsets)), aggregation=config.gcm_aggregation)
-    if config.memory == "gcml":
-        return GCM(obs_size, h, LearnedPrior(h, k=config.learned_k), aggregation=config.gcm_aggregation)
+    if config.memory in ("gcm", "gcml"):
+        prior = LearnedPrior(h, k=config.learned_k) if config.memory == "gcml" else make_prior(config, layout)
+        return GCM(obs_size, h, prior, num_graph_layers=config.gcm_graph_layers, aggregation=config.gcm_aggregation)
     from .baselines import DNC, GRU, LSTM, MLP, GTrXL
 
     models = {"mlp": MLP, "lstm": LSTM, "gru": GRU, "gtrxl": GTrXL, "dnc": DNC}
@@ -156,7 +203,7 @@ def gae(rewards, values, next_values, dones, gamma, lam):
 def make_envs(config: PPOConfig) -> gymnasium.vector.SyncVectorEnv:
     # SAME_STEP autoreset: the step that ends an episode returns the next episode's first
     # observation, and the last one in info["final_obs"].
-    fns = [lambda: gymnasium.make(config.env_id) for _ in range(config.num_envs)]
+    fns = [lambda: gymnasium.make(config.env_id, **config.env_kwargs) for _ in range(config.num_envs)]
     return gymnasium.vector.SyncVectorEnv(fns, autoreset_mode=gymnasium.vector.AutoresetMode.SAME_STEP)
 
 
@@ -227,7 +274,8 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
     torch.manual_seed(config.seed)
     vec = make_envs(config)
     obs_size = int(np.prod(vec.single_observation_space.shape))
-    agent = Agent(make_memory(config, obs_size), int(vec.single_action_space.n))
+    layout = getattr(vec.envs[0].unwrapped, "layout", None)  # the observation's named parts
+    agent = Agent(make_memory(config, obs_size, layout), int(vec.single_action_space.n))
     optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate, eps=1e-5)
     sampler = torch.Generator().manual_seed(config.seed)
     N, T = config.num_envs, config.num_steps

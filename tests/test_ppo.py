@@ -83,3 +83,35 @@ def test_bad_config():
         train(PPOConfig(memory="rnn", **SMALL))
     with pytest.raises(ValueError, match="must be a multiple of num_minibatches"):
         train(PPOConfig(memory="gcm", **{**SMALL, "num_minibatches": 3}))
+
+
+@pytest.mark.parametrize("prior", ["temporal+identity", "identity", "dense", "empty", "learned+temporal"])
+def test_replay_ratio_one_on_the_concentration_game(prior):
+    """The identity prior links across segment boundaries to vertices in the stored state."""
+    config = PPOConfig(env_id="gcmlite/Concentration-v0", env_kwargs={"num_cards": 4, "max_steps": 30},
+                       memory="gcm", gcm_prior=prior, learning_rate=0.0, seed=2, **SMALL)
+    result = train(config)
+    assert max(row["first_ratio_error"] for row in result["metrics"]) < 1e-5
+    assert sum(row["episodes"] for row in result["metrics"]) > 0
+
+
+def test_make_prior_builds_the_named_union():
+    from gcmlite.concentration import obs_layout
+    from gcmlite.ppo import make_prior
+    from gcmlite.priors import IdentityPrior, TemporalPrior, UnionPrior
+
+    prior = make_prior(PPOConfig(gcm_prior="temporal+identity"), obs_layout(8))
+    assert isinstance(prior, UnionPrior)
+    kinds = {type(p) for p in prior.priors}
+    assert kinds == {TemporalPrior, IdentityPrior}
+    identity = next(p for p in prior.priors if isinstance(p, IdentityPrior))
+    assert identity.a == obs_layout(8)["pointer_value"] and identity.b == obs_layout(8)["flipped_value"]
+
+
+def test_make_prior_rejects_unknown_names_and_missing_parts():
+    from gcmlite.ppo import make_prior
+
+    with pytest.raises(ValueError, match="unknown prior 'tempral'"):
+        make_prior(PPOConfig(gcm_prior="temporal+tempral"))
+    with pytest.raises(ValueError, match="'position'"):
+        make_prior(PPOConfig(gcm_prior="spatial"), {"latent": slice(0, 4)})
