@@ -1,6 +1,7 @@
 """The paper's experiments at three scales, and the summaries the chapters plot.
 
-    GCMLITE_SCALE=book python -m gcmlite.experiments cartpole      # writes data/cartpole/*.json
+    GCMLITE_SCALE=book python -m gcmlite.experiments cartpole       # writes data/cartpole/*.json
+    GCMLITE_SCALE=book python -m gcmlite.experiments concentration  # data/concentration/n*/*.json
 
 Scales (``GCMLITE_SCALE``, default ``quick``):
 
@@ -25,9 +26,10 @@ from pathlib import Path
 import numpy as np
 
 from .bench import git_revision
+from .concentration import CONCENTRATION as CONCENTRATION_ID
 from .ppo import PPOConfig, train
 
-__all__ = ["scale", "CARTPOLE", "cartpole_runs", "run_all", "load_runs", "confidence_band",
+__all__ = ["scale", "CARTPOLE", "cartpole_runs", "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs", "run_all", "load_runs", "confidence_band",
            "steps_to_reach", "DATA"]
 
 SCALES = ("quick", "book", "paper")
@@ -61,8 +63,45 @@ def cartpole_runs(scale_name: str | None = None, base: PPOConfig | None = None) 
             for m in s["models"] for seed in s["seeds"]]
 
 
+#: The concentration game's models: GCM with the paper's prior (temporal and identity), GCM
+#: with the temporal prior alone, and the other memory models, all at |z| = 32.
+CONCENTRATION_MODELS = {
+    "gcm_identity": {"memory": "gcm", "gcm_prior": "temporal+identity"},
+    "gcm_temporal": {"memory": "gcm", "gcm_prior": "temporal"},
+    **{m: {"memory": m} for m in ("mlp", "lstm", "gru", "gtrxl", "gcml", "dnc")},
+}
+
+#: The concentration game: numbers of cards, models, seeds and steps at each scale.
+CONCENTRATION = {
+    "quick": {"cards": (8,), "models": ("gcm_identity", "gcm_temporal"), "seeds": (0,), "total_steps": 200_000},
+    "book": {"cards": (8, 10, 12), "models": ("gcm_identity", "gcm_temporal", "mlp", "lstm", "gtrxl", "gcml"),
+             "seeds": (0, 1, 2), "total_steps": 1_000_000},
+    "paper": {"cards": (8, 10, 12), "models": tuple(CONCENTRATION_MODELS), "seeds": (0, 1, 2),
+              "total_steps": 10_000_000},
+}
+
+
+def concentration_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
+    """The PPO configurations of the concentration experiment at a scale (one folder per n)."""
+    name = scale_name or scale()
+    s = CONCENTRATION[name]
+    base = base or PPOConfig(env_id=CONCENTRATION_ID)
+    return [replace(base, **CONCENTRATION_MODELS[m], seed=seed, total_steps=s["total_steps"], progress=False,
+                    env_kwargs={"num_cards": n},
+                    extra={"experiment": "concentration", "scale": name, "label": m, "subdir": f"n{n}"})
+            for n in s["cards"] for m in s["models"] for seed in s["seeds"]]
+
+
+EXPERIMENTS = {"cartpole": cartpole_runs, "concentration": concentration_runs}
+
+
+def label(config: PPOConfig) -> str:
+    """The name a run is plotted under: its variant (e.g. "gcm_identity") or its memory model."""
+    return config.extra.get("label", config.memory)
+
+
 def run_path(config: PPOConfig, folder: Path) -> Path:
-    return folder / f"{config.memory}_seed{config.seed}.json"
+    return folder / config.extra.get("subdir", "") / f"{label(config)}_seed{config.seed}.json"
 
 
 def _run(args):
@@ -74,7 +113,6 @@ def _run(args):
 def run_all(configs: list[PPOConfig], folder: str | Path, workers: int = 2, skip_existing: bool = True) -> list[Path]:
     """Run configurations in ``workers`` processes (one torch thread each); one JSON per run."""
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     # The revision of the code the workers load now, read once: later commits do not change it.
     revision = git_revision()
     todo = [(c, run_path(c, folder), revision) for c in configs if not (skip_existing and run_path(c, folder).exists())]
@@ -88,11 +126,12 @@ def run_all(configs: list[PPOConfig], folder: str | Path, workers: int = 2, skip
 
 
 def load_runs(folder: str | Path) -> dict[str, list[dict]]:
-    """{memory: [result, ...]} for every run file in a folder, seeds in order."""
+    """{label: [result, ...]} for every run file in a folder, seeds in order."""
     runs: dict[str, list[dict]] = {}
     for path in sorted(Path(folder).glob("*.json")):
         result = json.loads(path.read_text())
-        runs.setdefault(result["config"]["memory"], []).append(result)
+        name = result["config"]["extra"].get("label", result["config"]["memory"])
+        runs.setdefault(name, []).append(result)
     for results in runs.values():
         results.sort(key=lambda r: r["config"]["seed"])
     return runs
@@ -134,13 +173,13 @@ def steps_to_reach(result: dict, threshold: float = 195.0, key: str = "return_10
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description="Run an experiment of the book at GCMLITE_SCALE.")
-    parser.add_argument("experiment", choices=["cartpole"])
+    parser.add_argument("experiment", choices=sorted(EXPERIMENTS))
     parser.add_argument("--workers", type=int, default=2, help="parallel runs (one thread each)")
     parser.add_argument("--out", default=None, help="folder for the run files (default data/<experiment>)")
     parser.add_argument("--rerun", action="store_true", help="run again even where a file exists")
     args = parser.parse_args(argv)
     folder = Path(args.out) if args.out else DATA / args.experiment
-    configs = cartpole_runs()
+    configs = EXPERIMENTS[args.experiment]()
     print(f"{args.experiment} at scale {scale()}: {len(configs)} runs into {folder}")
     run_all(configs, folder, args.workers, skip_existing=not args.rerun)
 

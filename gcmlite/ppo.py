@@ -96,6 +96,8 @@ class PPOConfig:
     """decay the step size linearly to 0 over the run (else constant)"""
     gamma: float = 0.98
     """discount"""
+    reward_scale: float = 1.0
+    """rewards are multiplied by this for learning (returns are reported unscaled)"""
     gae_lambda: float = 0.8
     """GAE lambda"""
     clip_coef: float = 0.3
@@ -218,7 +220,7 @@ class Carry:
     episode_length: np.ndarray  # (N,)
 
 
-def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Generator):
+def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Generator, reward_scale: float = 1.0):
     """Step all environments ``num_steps`` times, calling the memory one step at a time.
 
     Returns the segment as a dict of (T, N, ...) tensors (and "state0", the memory state at
@@ -248,7 +250,7 @@ def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Gene
                 next_value[rows] = v_final[:, 0]
             for key, val in (("obs", obs), ("start", start), ("action", action), ("logp", logp),
                              ("logits", logits), ("value", value),
-                             ("reward", torch.as_tensor(reward, dtype=torch.float32)),
+                             ("reward", torch.as_tensor(reward * reward_scale, dtype=torch.float32)),
                              ("done", torch.as_tensor(done, dtype=torch.float32)), ("next_value", next_value)):
                 buf[key].append(val)
             ep_return += reward
@@ -293,7 +295,7 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
         if config.anneal_lr:
             optimizer.param_groups[0]["lr"] = config.learning_rate * (1 - iteration / iterations)
         # 1. Rollout: one memory step per environment step.
-        b, carry, finished = collect(agent, vec, carry, T, sampler)
+        b, carry, finished = collect(agent, vec, carry, T, sampler, config.reward_scale)
         steps += N * T
 
         # 2. Advantages. V(o_{t+1}) is the next step's value, unless the episode ended after t.
