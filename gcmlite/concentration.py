@@ -29,7 +29,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["Concentration", "CONCENTRATION", "EPISODE_LENGTH", "obs_layout", "LEFT", "RIGHT", "FLIP"]
+__all__ = ["Concentration", "CONCENTRATION", "EPISODE_LENGTH", "obs_layout", "RememberingPlayer", "LEFT", "RIGHT", "FLIP"]
 
 CONCENTRATION = "gcmlite/Concentration-v0"
 
@@ -136,3 +136,41 @@ class Concentration(gymnasium.Env):
 if CONCENTRATION not in gymnasium.registry:
     # The time limit is the environment's own (it depends on num_cards), not a wrapper's.
     gymnasium.register(id=CONCENTRATION, entry_point=Concentration)
+
+
+class RememberingPlayer:
+    """A scripted player with perfect memory, for a sense of scale: what remembering buys.
+
+    It sees only the observations, remembers every value it has seen and where, and plays
+    greedily: with a card waiting, it goes to that card's partner if it has seen it, else to
+    the nearest card it has never seen; with no card waiting, it goes to a known pair if there
+    is one, else to the nearest unseen card. ``act(obs)`` returns the next action.
+    """
+
+    def __init__(self, num_cards: int):
+        self.n, self.layout = num_cards, obs_layout(num_cards)
+        self.seen: dict[int, int] = {}  # card index -> value
+        self.matched: set[int] = set()
+
+    def act(self, obs: np.ndarray) -> int:
+        L = self.layout
+        pointer = int(obs[L["pointer_index"]].argmax())
+        if obs[L["pointer_value"]].any():
+            self.seen[pointer] = int(obs[L["pointer_value"]].argmax())
+        waiting = int(obs[L["flipped_index"]].argmax()) if obs[L["flipped_value"]].any() else None
+        if waiting is not None:
+            self.seen[waiting] = int(obs[L["flipped_value"]].argmax())
+        if obs[L["pointer_value"]].any() and waiting is None:  # face up, waiting for nothing: matched
+            self.matched |= {i for i, v in self.seen.items() if v == self.seen[pointer]}
+        open_cards = [i for i in range(self.n) if i not in self.matched]
+        if waiting is not None:
+            partner = [i for i in open_cards if i != waiting and self.seen.get(i) == self.seen[waiting]]
+            targets = partner or [i for i in open_cards if i not in self.seen] or [i for i in open_cards if i != waiting]
+        else:
+            pairs = [i for i in open_cards if i in self.seen and
+                     sum(self.seen.get(j) == self.seen[i] for j in open_cards if j != i) == 1]
+            targets = pairs or [i for i in open_cards if i not in self.seen] or open_cards
+        target = min(targets, key=lambda i: abs(i - pointer))
+        if target == pointer:
+            return FLIP
+        return LEFT if target < pointer else RIGHT

@@ -143,3 +143,27 @@ def test_bad_action():
     env = make()
     with pytest.raises(ValueError, match="invalid action"):
         env.step(3)
+
+
+def play(env, policy, seed):
+    obs, _ = env.reset(seed=seed)
+    total = 0.0
+    while True:
+        obs, reward, terminated, truncated, _ = env.step(policy(obs))
+        total += reward
+        if terminated or truncated:
+            return total
+
+
+@pytest.mark.parametrize("n", [8, 10, 12])
+def test_perfect_memory_clears_the_table_and_random_play_does_not(n):
+    from gcmlite.concentration import RememberingPlayer
+
+    env = Concentration(n)
+    remembering = []
+    for seed in range(20):
+        player = RememberingPlayer(n)  # a fresh memory per game
+        remembering.append(play(env, player.act, seed))
+    rng = np.random.default_rng(0)
+    random = [play(env, lambda obs: int(rng.integers(3)), seed) for seed in range(20)]
+    assert np.mean(remembering) > 0.95 and np.mean(random) < 0.3
