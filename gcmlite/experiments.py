@@ -1,6 +1,7 @@
 """The paper's experiments at three scales, and the summaries the chapters plot.
 
     GCMLITE_SCALE=book python -m gcmlite.experiments cartpole       # writes data/cartpole/*.json
+    GCMLITE_SCALE=book python -m gcmlite.experiments cartpole_value # data/cartpole_value/*.json
     GCMLITE_SCALE=book python -m gcmlite.experiments concentration  # data/concentration/n*/*.json
 
 Scales (``GCMLITE_SCALE``, default ``quick``):
@@ -29,7 +30,8 @@ from .bench import git_revision
 from .concentration import CONCENTRATION as CONCENTRATION_ID
 from .ppo import PPOConfig, train
 
-__all__ = ["scale", "CARTPOLE", "cartpole_runs", "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs", "run_all", "load_runs", "confidence_band",
+__all__ = ["scale", "CARTPOLE", "cartpole_runs", "CARTPOLE_VALUE", "cartpole_value_runs",
+           "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs", "run_all", "load_runs", "confidence_band",
            "steps_to_reach", "DATA"]
 
 SCALES = ("quick", "book", "paper")
@@ -63,6 +65,26 @@ def cartpole_runs(scale_name: str | None = None, base: PPOConfig | None = None) 
             for m in s["models"] for seed in s["seeds"]]
 
 
+#: A sensitivity run of stateless CartPole: the models that missed 195 on some seed, trained
+#: again with the paper's value-loss coefficient (1e-5) instead of gcmlite's 0.5.
+CARTPOLE_VALUE = {
+    "quick": {"models": ("gcm",), "seeds": (0,), "total_steps": 100_000},
+    "book": {"models": ("gcm", "lstm", "gru"), "seeds": (0, 1, 2), "total_steps": 300_000},
+    "paper": {"models": ("gcm", "lstm", "gru"), "seeds": (0, 1, 2), "total_steps": 2_000_000},
+}
+PAPER_VF_COEF = 1e-5
+
+
+def cartpole_value_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
+    """Stateless CartPole with the paper's value coefficient (``CARTPOLE_VALUE``)."""
+    name = scale_name or scale()
+    s = CARTPOLE_VALUE[name]
+    base = base or PPOConfig()
+    return [replace(base, memory=m, seed=seed, total_steps=s["total_steps"], vf_coef=PAPER_VF_COEF, progress=False,
+                    extra={"experiment": "cartpole_value", "scale": name})
+            for m in s["models"] for seed in s["seeds"]]
+
+
 #: The concentration game's models: GCM with the paper's prior (temporal and identity), GCM
 #: with the temporal prior alone, and the other memory models, all at |z| = 32.
 CONCENTRATION_MODELS = {
@@ -92,7 +114,7 @@ def concentration_runs(scale_name: str | None = None, base: PPOConfig | None = N
             for n in s["cards"] for m in s["models"] for seed in s["seeds"]]
 
 
-EXPERIMENTS = {"cartpole": cartpole_runs, "concentration": concentration_runs}
+EXPERIMENTS = {"cartpole": cartpole_runs, "cartpole_value": cartpole_value_runs, "concentration": concentration_runs}
 
 
 def label(config: PPOConfig) -> str:
