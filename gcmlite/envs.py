@@ -3,6 +3,7 @@
     import gcmlite.envs, gymnasium
     env = gymnasium.make("gcmlite/StatelessCartPole-v0")
     env = gymnasium.make("gcmlite/Concentration-v0", num_cards=8)   # see gcmlite.concentration
+    env = gymnasium.make("gcmlite/Navigation-v0")                   # see gcmlite.navigation
 
 Stateless CartPole (the paper's "partially observable cartpole"): gymnasium's own CartPole
 dynamics, rewards and termination (pole beyond 12 degrees, cart beyond 2.4 m), 200-step
@@ -17,7 +18,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
-__all__ = ["StatelessCartPole", "STATELESS_CARTPOLE", "Concentration", "CONCENTRATION"]
+__all__ = ["StatelessCartPole", "STATELESS_CARTPOLE", "Concentration", "CONCENTRATION", "NavigationEnv", "NAVIGATION"]
 
 STATELESS_CARTPOLE = "gcmlite/StatelessCartPole-v0"
 
@@ -46,3 +47,4 @@ if STATELESS_CARTPOLE not in gymnasium.registry:
                        reward_threshold=195.0)
 
 from .concentration import CONCENTRATION, Concentration  # noqa: E402,F401  (registers the card game)
+from .navigation import NAVIGATION, NavigationEnv  # noqa: E402,F401  (registers the 2D navigation world)
