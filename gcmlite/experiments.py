@@ -3,6 +3,7 @@
     GCMLITE_SCALE=book python -m gcmlite.experiments cartpole       # writes data/cartpole/*.json
     GCMLITE_SCALE=book python -m gcmlite.experiments cartpole_value # data/cartpole_value/*.json
     GCMLITE_SCALE=book python -m gcmlite.experiments concentration  # data/concentration/n*/*.json
+    GCMLITE_SCALE=book python -m gcmlite.experiments navigation     # data/navigation/z*/*.json
 
 Scales (``GCMLITE_SCALE``, default ``quick``):
 
@@ -28,10 +29,12 @@ import numpy as np
 
 from .bench import git_revision
 from .concentration import CONCENTRATION as CONCENTRATION_ID
+from .navigation import NAVIGATION as NAVIGATION_ID
 from .ppo import PPOConfig, train
 
 __all__ = ["scale", "CARTPOLE", "cartpole_runs", "CARTPOLE_VALUE", "cartpole_value_runs",
-           "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs", "run_all", "load_runs", "confidence_band",
+           "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs",
+           "NAVIGATION", "NAVIGATION_MODELS", "navigation_runs", "run_all", "load_runs", "confidence_band",
            "steps_to_reach", "DATA"]
 
 SCALES = ("quick", "book", "paper")
@@ -114,7 +117,42 @@ def concentration_runs(scale_name: str | None = None, base: PPOConfig | None = N
             for n in s["cards"] for m in s["models"] for seed in s["seeds"]]
 
 
-EXPERIMENTS = {"cartpole": cartpole_runs, "cartpole_value": cartpole_value_runs, "concentration": concentration_runs}
+#: Navigation: the paper's prior ablation (GCM with each prior, and the FlatLocal and FlatGlobal
+#: variants: one graph layer, spatial radius r or 2r), then GCM against the other models.
+#: GCM aggregates by mean here, as in the paper.
+NAV_RADIUS = 1.0  # metres, the spatial prior's c
+NAVIGATION_MODELS = {
+    "gcm_empty": {"memory": "gcm", "gcm_prior": "empty"},
+    "gcm_dense": {"memory": "gcm", "gcm_prior": "dense"},
+    "gcm_temporal": {"memory": "gcm", "gcm_prior": "temporal"},
+    "gcm_spatial": {"memory": "gcm", "gcm_prior": "spatial"},
+    "gcm_learned": {"memory": "gcm", "gcm_prior": "learned"},
+    "gcm_flatlocal": {"memory": "gcm", "gcm_prior": "spatial", "gcm_graph_layers": 1},
+    "gcm_flatglobal": {"memory": "gcm", "gcm_prior": "spatial", "gcm_graph_layers": 1,
+                       "spatial_radius": 2 * NAV_RADIUS},
+    **{m: {"memory": m} for m in ("mlp", "lstm", "gru", "gtrxl", "dnc")},
+}
+NAVIGATION = {
+    "quick": {"sizes": (16,), "models": ("gcm_spatial", "gcm_empty"), "seeds": (0,), "total_steps": 60_000},
+    "book": {"sizes": (8, 16, 32), "models": ("gcm_empty", "gcm_dense", "gcm_temporal", "gcm_spatial", "gcm_learned",
+                                             "gcm_flatlocal", "gcm_flatglobal", "mlp", "lstm", "gtrxl"),
+             "seeds": (0, 1, 2), "total_steps": 500_000},
+    "paper": {"sizes": (8, 16, 32), "models": tuple(NAVIGATION_MODELS), "seeds": (0, 1, 2), "total_steps": 10_000_000},
+}
+
+
+def navigation_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
+    """The PPO configurations of the navigation experiment at a scale (one folder per |z|)."""
+    name = scale_name or scale()
+    s = NAVIGATION[name]
+    base = base or PPOConfig(env_id=NAVIGATION_ID, gcm_aggregation="mean", spatial_radius=NAV_RADIUS)
+    return [replace(base, **NAVIGATION_MODELS[m], hidden_size=z, seed=seed, total_steps=s["total_steps"],
+                    progress=False, extra={"experiment": "navigation", "scale": name, "label": m, "subdir": f"z{z}"})
+            for z in s["sizes"] for m in s["models"] for seed in s["seeds"]]
+
+
+EXPERIMENTS = {"cartpole": cartpole_runs, "cartpole_value": cartpole_value_runs, "concentration": concentration_runs,
+               "navigation": navigation_runs}
 
 
 def label(config: PPOConfig) -> str:
