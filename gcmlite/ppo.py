@@ -41,7 +41,7 @@ from .gcm import GCM
 from .learned import LearnedPrior
 from .priors import DensePrior, EmptyPrior, IdentityPrior, SpatialPrior, TemporalPrior
 
-__all__ = ["PPOConfig", "Agent", "Carry", "collect", "make_memory", "make_prior", "make_envs", "train",
+__all__ = ["PPOConfig", "Agent", "Carry", "collect", "make_memory", "make_prior", "make_envs", "train", "load_agent",
            "MEMORY_MODELS", "PRIORS"]
 
 MEMORY_MODELS = ("mlp", "lstm", "gru", "gtrxl", "dnc", "gcm", "gcml")
@@ -269,7 +269,8 @@ def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Gene
 
 def train(config: PPOConfig, out: str | Path | None = None, revision: str | None = None) -> dict:
     """Train an agent; returns (and writes to ``out`` as JSON) the config, the git revision and
-    one row of metrics per iteration. The trained agent is in ``result["agent"]`` (not written).
+    one row of metrics per iteration. The trained agent is in ``result["agent"]``; with ``out``,
+    its weights are also written beside the JSON (same name, ``.pt``; see :func:`load_agent`).
     ``revision``: that of the code running, if the caller read it when the code was loaded."""
     revision = revision or git_revision()  # of the code that runs, taken before it does
     torch.set_num_threads(config.threads)
@@ -341,8 +342,26 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Path(out).write_text(json.dumps(result, indent=1) + "\n")
+        torch.save(agent.state_dict(), Path(out).with_suffix(".pt"))  # the trained agent, beside its metrics
     result["agent"] = agent
     return result
+
+
+def load_agent(path: str | Path) -> tuple[Agent, dict]:
+    """The trained agent of a results file (its JSON, with the weights beside it), and the result."""
+    path = Path(path)
+    result = json.loads(path.with_suffix(".json").read_text())
+    weights = path.with_suffix(".pt")
+    if not weights.exists():
+        raise FileNotFoundError(f"no weights at {weights}: the run that wrote {path.name} did not save them")
+    config = PPOConfig(**{**result["config"], "gcm_offsets": tuple(result["config"]["gcm_offsets"]),
+                          "identity_keys": tuple(result["config"]["identity_keys"])})
+    env = gymnasium.make(config.env_id, **config.env_kwargs)
+    layout = getattr(env.unwrapped, "layout", None)
+    agent = Agent(make_memory(config, int(np.prod(env.observation_space.shape)), layout), int(env.action_space.n))
+    agent.load_state_dict(torch.load(weights, weights_only=True))
+    env.close()
+    return agent.eval(), result
 
 
 def _ppo_loss(agent, optimizer, config, kl_coef, logits, value, idx, seq, adv, ret) -> dict:

@@ -1,4 +1,6 @@
 """PPO with memory: replay equals rollout, resets at episode starts, determinism, the env."""
+import json
+
 import gymnasium
 import numpy as np
 import pytest
@@ -115,3 +117,16 @@ def test_make_prior_rejects_unknown_names_and_missing_parts():
         make_prior(PPOConfig(gcm_prior="temporal+tempral"))
     with pytest.raises(ValueError, match="'position'"):
         make_prior(PPOConfig(gcm_prior="spatial"), {"latent": slice(0, 4)})
+
+
+def test_trained_agents_are_saved_and_load_back(tmp_path):
+    from gcmlite.ppo import load_agent
+
+    result = train(PPOConfig(memory="gcml", seed=0, **SMALL), out=tmp_path / "run.json")
+    agent, saved = load_agent(tmp_path / "run.json")
+    assert saved["metrics"] == json.loads(json.dumps(result["metrics"]))
+    for (name, a), (_, b) in zip(agent.state_dict().items(), result["agent"].state_dict().items()):
+        assert torch.equal(a, b), name
+    (tmp_path / "run.pt").unlink()
+    with pytest.raises(FileNotFoundError, match="did not save"):
+        load_agent(tmp_path / "run.json")
