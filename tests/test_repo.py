@@ -43,6 +43,7 @@ def test_every_chapter_is_in_the_table_of_contents():
 
 def test_the_core_imports_torch_and_numpy_only():
     code = ("import sys, gcmlite, gcmlite.graph, gcmlite.layers, gcmlite.priors, gcmlite.learned, gcmlite.gcm, "
+            "gcmlite.imitation, "
             "gcmlite.baselines, gcmlite.vae; "
             "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()

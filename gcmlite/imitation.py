@@ -1,0 +1,112 @@
+"""Imitation: train a memory to copy a scripted player, to ask what a memory *can* represent.
+
+A reinforcement learning result mixes two questions: can the memory represent a good policy
+at all, and does the learning algorithm find it within the budget? Imitation answers the first
+on its own. A scripted player (for example
+:class:`gcmlite.concentration.RememberingPlayer`) plays whole games; the memory, with a linear
+policy head, is trained by cross-entropy to predict the player's action at every step from
+the observations so far (behaviour cloning); then the clone plays on its own, one step at a
+time, choosing its most likely action. If a memory cannot imitate a good player, no amount of
+PPO will make it play well; if it can, a weak PPO result is a matter of optimisation.
+
+    obs, actions, returns = record_games(env, lambda: RememberingPlayer(8), 2000, seed=0)
+    agent = clone(GCM(obs.shape[-1], 32, prior), obs, actions, num_actions=3, steps=1500)
+    scores = play(agent, env, 100, seed=10_000)
+
+Episodes of different lengths are padded at the end with zero observations and an ignored
+action; the memories are causal, so the padding never changes the steps before it.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+__all__ = ["record_games", "clone", "play", "IGNORE"]
+
+IGNORE = -100  # the padded action: cross_entropy's ignore_index
+
+
+def record_games(env, make_player: Callable[[], object], num_games: int, seed: int = 0):
+    """Play ``num_games`` games with fresh players (``make_player().act(obs) -> action``) on
+    seeds seed, seed + 1, ...; returns obs (G, T, F) float32, actions (G, T) int64 (IGNORE
+    after a game's end) and the games' returns (G,)."""
+    if num_games < 1:
+        raise ValueError(f"num_games must be >= 1; got {num_games}")
+    games, returns = [], []
+    for g in range(num_games):
+        player = make_player()
+        obs, _ = env.reset(seed=seed + g)
+        xs, acts, total, done = [], [], 0.0, False
+        while not done:
+            action = int(player.act(obs))
+            xs.append(np.asarray(obs, dtype=np.float32))
+            acts.append(action)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total, done = total + float(reward), terminated or truncated
+        games.append((np.stack(xs), np.array(acts)))
+        returns.append(total)
+    T = max(len(a) for _, a in games)
+    F = games[0][0].shape[-1]
+    obs = np.zeros((num_games, T, F), dtype=np.float32)
+    actions = np.full((num_games, T), IGNORE, dtype=np.int64)
+    for g, (x, a) in enumerate(games):
+        obs[g, :len(a)], actions[g, :len(a)] = x, a
+    return torch.from_numpy(obs), torch.from_numpy(actions), np.array(returns)
+
+
+class Clone(nn.Module):
+    """A memory followed by a linear policy head."""
+
+    def __init__(self, memory: nn.Module, num_actions: int):
+        super().__init__()
+        self.memory, self.policy = memory, nn.Linear(memory.hidden_size, num_actions)
+
+    def forward(self, obs, state=None, start=None):
+        y, state = self.memory(obs, state, start)
+        return self.policy(y), state
+
+
+def clone(memory: nn.Module, obs: torch.Tensor, actions: torch.Tensor, num_actions: int, steps: int = 1500,
+          batch_size: int = 64, lr: float = 3e-3, seed: int = 0) -> Clone:
+    """Behaviour cloning: Adam on the cross-entropy of the recorded actions, ``steps`` minibatches
+    of whole games drawn with replacement. Returns the clone (memory + head) in eval mode, with
+    its training losses in ``clone.losses``."""
+    if obs.dim() != 3 or actions.shape != obs.shape[:2]:
+        raise ValueError(f"obs must be (G, T, F) and actions (G, T); got {tuple(obs.shape)} and {tuple(actions.shape)}")
+    if actions.dtype != torch.int64:
+        raise TypeError(f"actions must be int64 (class indices); got {actions.dtype}")
+    torch.manual_seed(seed)
+    agent = Clone(memory, num_actions)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=lr)
+    generator = torch.Generator().manual_seed(seed)
+    losses = []
+    for _ in range(steps):
+        idx = torch.randint(len(obs), (batch_size,), generator=generator)
+        logits, _ = agent(obs[idx])  # (b, T, A): whole games in one parallel call
+        loss = nn.functional.cross_entropy(logits.reshape(-1, num_actions), actions[idx].reshape(-1),
+                                           ignore_index=IGNORE)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    agent.losses = losses
+    return agent.eval()
+
+
+@torch.inference_mode()
+def play(agent: Clone, env, num_games: int, seed: int = 0) -> np.ndarray:
+    """The returns of ``num_games`` games (seeds seed, seed + 1, ...) played by the clone, one
+    step at a time with its memory state carried along, choosing the most likely action."""
+    returns = []
+    for g in range(num_games):
+        obs, _ = env.reset(seed=seed + g)
+        state, total, done = None, 0.0, False
+        while not done:
+            logits, state = agent(torch.as_tensor(np.asarray(obs, dtype=np.float32))[None, None], state)
+            obs, reward, terminated, truncated, _ = env.step(int(logits[0, 0].argmax()))
+            total, done = total + float(reward), terminated or truncated
+        returns.append(total)
+    return np.array(returns)
