@@ -237,9 +237,18 @@ def main(argv=None):
     parser.add_argument("--workers", type=int, default=2, help="parallel runs (one thread each)")
     parser.add_argument("--out", default=None, help="folder for the run files (default data/<experiment>)")
     parser.add_argument("--rerun", action="store_true", help="run again even where a file exists")
+    parser.add_argument("--only", default=None, help="comma-separated labels to run (e.g. gcm_spatial,mlp)")
+    parser.add_argument("--folders", default=None, help="comma-separated folders to run (e.g. n8 or z16,z32)")
+    parser.add_argument("--seeds", default=None, help="comma-separated seeds to run, of the scale's seeds")
     args = parser.parse_args(argv)
     folder = Path(args.out) if args.out else DATA / args.experiment
     configs = EXPERIMENTS[args.experiment]()
+    if args.only:
+        configs = [c for c in configs if label(c) in args.only.split(",")]
+    if args.folders:
+        configs = [c for c in configs if c.extra.get("subdir") in args.folders.split(",")]
+    if args.seeds:
+        configs = [c for c in configs if str(c.seed) in args.seeds.split(",")]
     print(f"{args.experiment} at scale {scale()}: {len(configs)} runs into {folder}")
     run_all(configs, folder, args.workers, skip_existing=not args.rerun)
 
