@@ -32,9 +32,9 @@ This module keeps that task and replaces Habitat with a flat world:
   navmesh would instead slide the agent along the wall.
 - Each episode picks one of several plans (the training plans by default; ``ring`` is held
   out) and a random start cell and heading, so a policy cannot memorise one layout.
-- Episodes last EPISODE_STEPS = 128 steps: short enough that PPO with a graph memory gets
-  through many of them on two CPU cores (every step renders and encodes an image), long
-  enough (32 m of walking) to explore two or three rooms.
+- Episodes last EPISODE_STEPS = 128 steps by default (``episode_steps``): short enough that
+  PPO with a graph memory gets through many of them on two CPU cores (every step renders and
+  encodes an image), long enough (32 m of walking) to explore two or three rooms.
 
 Reward: the agent remembers the points where it was paid (the start is one of them). After
 each step it is paid 0.01 if it is farther than AREA_RADIUS = 0.2 m from every such point,
@@ -377,8 +377,10 @@ class NavigationEnv(gymnasium.Env):
         encoder: maps images (B, 1, 32, 32) to latents (B, 64): a :class:`~gcmlite.vae.BetaVAE`
             (its ``encode``, the latent mean, in eval mode: the env sets it) or any callable.
             Default: the pretrained VAE of data/navigation/vae.pt (or ``vae_path``).
-        max_episode_steps: the episode is truncated after this many steps (the env's own time
-            limit: it is registered without a TimeLimit wrapper).
+        episode_steps: the episode is truncated after this many steps (the env's own time
+            limit: it is registered without a TimeLimit wrapper). Set it with
+            ``gymnasium.make(NAVIGATION, episode_steps=256)``: gymnasium's own
+            ``max_episode_steps`` only adds a wrapper, which can cut episodes shorter, not longer.
         encoder_threads: torch threads for the encoder's call on one image (restored after it);
             None keeps torch's setting. One is fastest for so small a call, and on a busy machine
             more can be a hundred times slower (threads that wait for each other).
@@ -391,17 +393,17 @@ class NavigationEnv(gymnasium.Env):
     ACTIONS = ("turn left", "turn right", "forward")
 
     def __init__(self, plans=None, observation: str = "latent", encoder=None,
-                 max_episode_steps: int = EPISODE_STEPS, agent_radius: float = AGENT_RADIUS,
+                 episode_steps: int = EPISODE_STEPS, agent_radius: float = AGENT_RADIUS,
                  area_radius: float = AREA_RADIUS, vae_path=None, encoder_threads: int | None = 1):
         if observation not in ("latent", "depth"):
             raise ValueError(f"unknown observation {observation!r}; choose 'latent' or 'depth'")
-        if not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be a positive integer; got {max_episode_steps!r}")
+        if not isinstance(episode_steps, (int, np.integer)) or episode_steps < 1:
+            raise ValueError(f"episode_steps must be a positive integer; got {episode_steps!r}")
         plans = plan_names("train") if plans is None else [plans] if isinstance(plans, (str, FloorPlan)) else plans
         self.plans = [p if isinstance(p, FloorPlan) else FloorPlan.load(p) for p in plans]
         if not self.plans:
             raise ValueError("plans is empty; give at least one plan name or FloorPlan")
-        self.observation, self.max_episode_steps = observation, int(max_episode_steps)
+        self.observation, self.episode_steps = observation, int(episode_steps)
         self.agent_radius, self.area_radius = float(agent_radius), float(area_radius)
         self.encoder_threads = encoder_threads
         self.action_space = spaces.Discrete(3)
@@ -462,7 +464,7 @@ class NavigationEnv(gymnasium.Env):
         self.start_xy, self.start_heading = self.xy.copy(), self.heading
         self.last_action: int | None = None
         self.steps = 0
-        self.paid = np.empty((self.max_episode_steps + 1, 2))  # (K, 2) the points paid for so far
+        self.paid = np.empty((self.episode_steps + 1, 2))  # (K, 2) the points paid for so far
         self.paid[0], self.num_paid = self.xy, 1
         return self._observation(), self._info(collided=False)
 
@@ -485,7 +487,7 @@ class NavigationEnv(gymnasium.Env):
         reward = AREA_REWARD if self._explore() else 0.0
         self.last_action = action
         self.steps += 1
-        truncated = self.steps >= self.max_episode_steps
+        truncated = self.steps >= self.episode_steps
         return self._observation(), reward, False, truncated, self._info(collided)
 
     def _explore(self) -> bool:
@@ -525,17 +527,17 @@ class NavigationEnv(gymnasium.Env):
 
 
 if NAVIGATION not in gymnasium.registry:
-    # The time limit is the environment's own (max_episode_steps), not a wrapper's.
+    # The time limit is the environment's own (episode_steps), not a wrapper's.
     gymnasium.register(id=NAVIGATION, entry_point=NavigationEnv)
 
 
 # -- data for the VAE ----------------------------------------------------------------------
-def random_walk_images(num: int, seed: int = 0, plans=None, max_episode_steps: int = EPISODE_STEPS) -> np.ndarray:
+def random_walk_images(num: int, seed: int = 0, plans=None, episode_steps: int = EPISODE_STEPS) -> np.ndarray:
     """Depth images (num, 32, 32) seen on random walks (uniform actions) over plans (default:
     the training plans), episode after episode; the first image of each episode included."""
     if num < 0:
         raise ValueError(f"num must be >= 0; got {num}")
-    env = NavigationEnv(plans, observation="depth", max_episode_steps=max_episode_steps)
+    env = NavigationEnv(plans, observation="depth", episode_steps=episode_steps)
     rng = np.random.default_rng(seed)
     images = np.empty((num, IMAGE_SIZE, IMAGE_SIZE), dtype=np.float32)
     obs, _ = env.reset(seed=seed)

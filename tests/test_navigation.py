@@ -241,8 +241,8 @@ def test_env_checker(observation):
     check_env(env.unwrapped, skip_render_check=True)
 
 
-def test_episodes_last_max_episode_steps():
-    env = NavigationEnv(observation="depth", max_episode_steps=20)
+def test_episodes_last_episode_steps():
+    env = NavigationEnv(observation="depth", episode_steps=20)
     env.reset(seed=0)
     truncated = [env.step(FORWARD)[3] for _ in range(20)]
     assert truncated == [False] * 19 + [True]
