@@ -41,7 +41,7 @@ from .gcm import GCM
 from .learned import LearnedPrior
 from .priors import DensePrior, EmptyPrior, IdentityPrior, SpatialPrior, TemporalPrior
 
-__all__ = ["PPOConfig", "Agent", "Carry", "collect", "make_memory", "make_prior", "make_envs", "train", "load_agent",
+__all__ = ["PPOConfig", "Agent", "Carry", "collect", "make_memory", "make_prior", "make_envs", "train", "load_agent", "play_episode",
            "MEMORY_MODELS", "PRIORS"]
 
 MEMORY_MODELS = ("mlp", "lstm", "gru", "gtrxl", "dnc", "gcm", "gcml")
@@ -362,6 +362,50 @@ def load_agent(path: str | Path) -> tuple[Agent, dict]:
     agent.load_state_dict(torch.load(weights, weights_only=True))
     env.close()
     return agent.eval(), result
+
+
+@torch.inference_mode()
+def play_episode(agent: Agent, env, seed: int = 0, greedy: bool = False) -> dict:
+    """Play one episode with a trained agent, one step at a time, and record what it saw.
+
+    Returns "obs" (T, F), "actions" (T,), "rewards" (T,), "infos" (the env's info after each
+    step, the first from reset), and, for a GCM memory, "adjacency" (T, T): entry [t, i] = 1
+    when o_i was a neighbour of o_t, read from ``GCM.edges`` at each step before the memory
+    took it, so exactly the edges the agent used (the learned prior's draws included).
+    ``greedy`` picks the most likely action; otherwise actions are sampled (as in training).
+    ``seed`` seeds the environment, the sampling and GCM's noise seed: the same seed, the same
+    episode."""
+    from .gcm import GCM
+
+    sampler = torch.Generator().manual_seed(seed)
+    obs, info = env.reset(seed=seed)
+    state = agent.memory.initial_state(1, generator=sampler) if isinstance(agent.memory, GCM) else None
+    is_gcm = isinstance(agent.memory, GCM)
+    rec = {"obs": [], "actions": [], "rewards": [], "infos": [info], "edges": []}
+    done = False
+    while not done:
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))[None, None]  # (1, 1, F)
+        if is_gcm:
+            e = agent.memory.edges(x, state)
+            rec["edges"] += list(zip(e.query.tolist(), e.key.tolist()))
+        logits, _, state = agent(x, state)
+        probs = torch.softmax(logits[0, 0], -1)
+        action = int(probs.argmax()) if greedy else int(torch.multinomial(probs, 1, generator=sampler))
+        rec["obs"].append(np.asarray(obs, dtype=np.float32))
+        obs, reward, terminated, truncated, info = env.step(action)
+        rec["actions"].append(action)
+        rec["rewards"].append(float(reward))
+        rec["infos"].append(info)
+        done = terminated or truncated
+    T = len(rec["actions"])
+    out = {"obs": np.stack(rec["obs"]), "actions": np.array(rec["actions"]), "rewards": np.array(rec["rewards"]),
+           "infos": rec["infos"]}
+    if is_gcm:
+        adjacency = np.zeros((T, T))
+        for t, i in rec.pop("edges"):
+            adjacency[t, i] = 1.0
+        out["adjacency"] = adjacency
+    return out
 
 
 def _ppo_loss(agent, optimizer, config, kl_coef, logits, value, idx, seq, adv, ret) -> dict:

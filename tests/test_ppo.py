@@ -130,3 +130,28 @@ def test_trained_agents_are_saved_and_load_back(tmp_path):
     (tmp_path / "run.pt").unlink()
     with pytest.raises(FileNotFoundError, match="did not save"):
         load_agent(tmp_path / "run.json")
+
+
+@pytest.mark.parametrize("memory", ["gcml", "gcm"])
+def test_play_episode_records_the_edges_the_agent_used(memory):
+    from gcmlite.ppo import play_episode
+
+    result = train(PPOConfig(memory=memory, seed=0, **SMALL))
+    agent = result["agent"]
+    env = gymnasium.make(envs.STATELESS_CARTPOLE)
+    ep = play_episode(agent, env, seed=5)
+    T = len(ep["actions"])
+    assert ep["obs"].shape == (T, 2) and ep["adjacency"].shape == (T, T) and len(ep["infos"]) == T + 1
+    assert np.triu(ep["adjacency"]).sum() == 0  # causal: only earlier neighbours
+    if memory == "gcm":  # the temporal prior {t-1, t-2}
+        expected = np.tril(np.ones((T, T)), -1) - np.tril(np.ones((T, T)), -3)
+        assert np.array_equal(ep["adjacency"], expected)
+    else:  # the learned prior: the draws of the parallel pass over the episode, from the same empty state
+        assert ep["adjacency"].sum(1)[1:].min() >= 1  # every vertex after the first has a neighbour
+        state = agent.memory.initial_state(1, generator=torch.Generator().manual_seed(5))
+        e = agent.memory.edges(torch.as_tensor(ep["obs"])[None], state)
+        parallel = np.zeros((T, T))
+        parallel[e.query.numpy(), e.key.numpy()] = 1
+        assert np.array_equal(parallel, ep["adjacency"])
+    again = play_episode(agent, env, seed=5)
+    assert np.array_equal(again["actions"], ep["actions"]) and np.array_equal(again["adjacency"], ep["adjacency"])
