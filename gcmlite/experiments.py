@@ -133,7 +133,7 @@ NAVIGATION_MODELS = {
     **{m: {"memory": m} for m in ("mlp", "lstm", "gru", "gtrxl", "dnc")},
 }
 NAVIGATION = {
-    "quick": {"sizes": (16,), "models": ("gcm_spatial", "gcm_empty"), "seeds": (0,), "total_steps": 60_000},
+    "quick": {"sizes": (16,), "models": ("gcm_spatial", "gcm_empty"), "seeds": (0,), "total_steps": 100_000},
     "book": {"sizes": (8, 16, 32), "models": ("gcm_empty", "gcm_dense", "gcm_temporal", "gcm_spatial", "gcm_learned",
                                              "gcm_flatlocal", "gcm_flatglobal", "mlp", "lstm", "gtrxl"),
              "seeds": (0, 1, 2), "total_steps": 500_000},

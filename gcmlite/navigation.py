@@ -32,9 +32,11 @@ This module keeps that task and replaces Habitat with a flat world:
   navmesh would instead slide the agent along the wall.
 - Each episode picks one of several plans (the training plans by default; ``ring`` is held
   out) and a random start cell and heading, so a policy cannot memorise one layout.
-- Episodes last EPISODE_STEPS = 128 steps by default (``episode_steps``): short enough that
-  PPO with a graph memory gets through many of them on two CPU cores (every step renders and
-  encodes an image), long enough (32 m of walking) to explore two or three rooms.
+- Episodes last EPISODE_STEPS = 256 steps by default (``episode_steps``; the paper does not
+  give its length). That is 64 m of walking in plans of 36 to 80 square metres: long enough
+  that exploring well means coming back past places already seen, which is where a memory of
+  places pays (in 128 steps an agent seldom needs to return anywhere, and a memory of places
+  has little to do). Each step renders and encodes an image, so longer episodes cost CPU time.
 
 Reward: the agent remembers the points where it was paid (the start is one of them). After
 each step it is paid 0.01 if it is farther than AREA_RADIUS = 0.2 m from every such point,
@@ -90,7 +92,8 @@ STEP = 0.25  # metres, action 2
 AGENT_RADIUS = 0.1  # metres; walls keep the agent's disc out
 AREA_RADIUS = 0.2  # metres; a new area is farther than this from every paid point
 AREA_REWARD = 0.01
-EPISODE_STEPS = 128
+EPISODE_STEPS = 256
+WALK_STEPS = 128  # episode length of the random walks that made the VAE's training images
 NUM_RAYS = 32  # image columns
 FOV_DEG = 79.0  # horizontal field of view, also the vertical one of the square image
 MIN_DEPTH, MAX_DEPTH = 0.5, 5.0  # metres; depths are clipped to this range, then scaled to [0, 1]
@@ -532,7 +535,7 @@ if NAVIGATION not in gymnasium.registry:
 
 
 # -- data for the VAE ----------------------------------------------------------------------
-def random_walk_images(num: int, seed: int = 0, plans=None, episode_steps: int = EPISODE_STEPS) -> np.ndarray:
+def random_walk_images(num: int, seed: int = 0, plans=None, episode_steps: int = WALK_STEPS) -> np.ndarray:
     """Depth images (num, 32, 32) seen on random walks (uniform actions) over plans (default:
     the training plans), episode after episode; the first image of each episode included."""
     if num < 0:
@@ -646,7 +649,7 @@ def main(argv=None):
                    "batch_size": args.batch_size, "lr": args.lr, "threads": args.threads,
                    "latent_size": vae.latent_size, "channels": list(vae.channels), "beta": vae.beta,
                    "train_plans": plan_names("train"), "test_plans": plan_names("test"),
-                   "episode_steps": EPISODE_STEPS},
+                   "episode_steps": WALK_STEPS},
         "seed": args.seed,
         "git": git_revision(),
         "torch": torch.__version__,
