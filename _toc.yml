@@ -9,3 +9,4 @@ chapters:
   - file: book/chapters/06_ppo_with_memory
   - file: book/chapters/07_stateless_cartpole
   - file: book/chapters/08_concentration
+  - file: book/chapters/09_navigation
