@@ -356,7 +356,8 @@ def torch_threads(n: int | None):
 
 @functools.lru_cache(maxsize=None)
 def _load_vae(path: str) -> BetaVAE:
-    vae = BetaVAE()
+    with torch.random.fork_rng(devices=[]):  # the random initial weights are overwritten: leave torch's RNG alone
+        vae = BetaVAE()
     vae.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
     return vae.eval()
 

@@ -274,8 +274,8 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
     ``revision``: that of the code running, if the caller read it when the code was loaded."""
     revision = revision or git_revision()  # of the code that runs, taken before it does
     torch.set_num_threads(config.threads)
-    torch.manual_seed(config.seed)
     vec = make_envs(config)
+    torch.manual_seed(config.seed)  # after the environments, whatever they load, so the agent's init is the seed's
     obs_size = int(np.prod(vec.single_observation_space.shape))
     layout = getattr(vec.envs[0].unwrapped, "layout", None)  # the observation's named parts
     agent = Agent(make_memory(config, obs_size, layout), int(vec.single_action_space.n))

@@ -351,3 +351,11 @@ def test_draw_plan():
     ax = nav.draw_plan("three_rooms", [[1.0, 1.0], [1.25, 1.0], [1.5, 1.25]], heading=0.5)
     assert len(ax.lines) == 4 and len(ax.collections) == 2  # starts, path, start, end; walls, rays
     plt.close(ax.figure)
+
+
+def test_loading_the_vae_leaves_torchs_random_state_alone():
+    """Otherwise a run's numbers would depend on whether the VAE was loaded before in the process."""
+    nav._load_vae.cache_clear()
+    before = torch.random.get_rng_state()
+    nav.load_vae()
+    assert torch.equal(before, torch.random.get_rng_state())
