@@ -21,12 +21,14 @@ book: setup
 	GCMLITE_SCALE=$(SCALE) $(BIN)/jupyter-book build . -W --keep-going
 	@echo "open _build/html/index.html"
 
-# Unit tests of gcmlite, then every chapter under nbval (its assertions check its claims),
-# then the book build with warnings as errors, and a check that its pages show their figures.
+# Unit tests of gcmlite; then every chapter under nbval (its assertions check its claims) and,
+# side by side with it (each executes every chapter, on one core), the book build with
+# warnings as errors; then a check that the book's pages show their figures.
 test: setup
 	$(BIN)/python -m pytest tests
-	GCMLITE_SCALE=quick $(BIN)/python -m pytest --nbval-lax -p no:cacheprovider book/chapters
-	$(MAKE) book SCALE=quick
+	GCMLITE_SCALE=quick $(BIN)/python -m pytest --nbval-lax -p no:cacheprovider book/chapters > _nbval.log 2>&1 & \
+	nbval=$$!; $(MAKE) book SCALE=quick; book=$$?; wait $$nbval; status=$$?; cat _nbval.log; rm -f _nbval.log; \
+	test $$status -eq 0 && test $$book -eq 0
 	$(BIN)/python tests/check_book_html.py _build/html
 
 clean:
