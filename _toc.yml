@@ -10,3 +10,4 @@ chapters:
   - file: book/chapters/07_stateless_cartpole
   - file: book/chapters/08_concentration
   - file: book/chapters/09_navigation
+  - file: book/chapters/10_reading_memory_graphs
