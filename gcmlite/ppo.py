@@ -41,7 +41,7 @@ from .gcm import GCM
 from .learned import LearnedPrior
 from .priors import DensePrior, EmptyPrior, IdentityPrior, SpatialPrior, TemporalPrior
 
-__all__ = ["PPOConfig", "Agent", "Carry", "collect", "make_memory", "make_prior", "make_envs", "train", "load_agent", "play_episode",
+__all__ = ["PPOConfig", "Agent", "Carry", "collect", "segment_advantages", "make_memory", "make_prior", "make_envs", "train", "load_agent", "play_episode",
            "MEMORY_MODELS", "PRIORS"]
 
 MEMORY_MODELS = ("mlp", "lstm", "gru", "gtrxl", "dnc", "gcm", "gcml")
@@ -202,6 +202,15 @@ def gae(rewards, values, next_values, dones, gamma, lam):
     return adv
 
 
+def segment_advantages(b: dict, gamma: float, lam: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """GAE advantages and value targets (T, N) of a segment from :func:`collect`. V(o_{t+1}) is
+    the next step's value, unless the episode ended after t (then its bootstrap, or 0)."""
+    following = torch.cat([b["value"][1:], b["last_value"][None]], dim=0)  # (T, N)
+    next_values = torch.where(b["done"].bool(), b["next_value"], following)
+    advantages = gae(b["reward"], b["value"], next_values, b["done"], gamma, lam)
+    return advantages, advantages + b["value"]
+
+
 def make_envs(config: PPOConfig) -> gymnasium.vector.SyncVectorEnv:
     # SAME_STEP autoreset: the step that ends an episode returns the next episode's first
     # observation, and the last one in info["final_obs"].
@@ -218,6 +227,14 @@ class Carry:
     state: object  # the memory state before obs
     episode_return: np.ndarray  # (N,) return so far of each running episode
     episode_length: np.ndarray  # (N,)
+
+    @classmethod
+    def begin(cls, agent: "Agent", vec, seed: int) -> "Carry":
+        """Reset the environments (seeded) and start every row with an empty memory."""
+        obs, _ = vec.reset(seed=seed)
+        N = obs.shape[0]
+        return cls(torch.as_tensor(obs, dtype=torch.float32), torch.ones(N, dtype=torch.bool),
+                   agent.memory.initial_state(N), np.zeros(N), np.zeros(N, dtype=int))
 
 
 def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Generator, reward_scale: float = 1.0):
@@ -287,9 +304,7 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
     iterations = math.ceil(config.total_steps / (N * T))
     kl_coef = config.kl_coef
 
-    obs_np, _ = vec.reset(seed=config.seed)
-    carry = Carry(torch.as_tensor(obs_np, dtype=torch.float32), torch.ones(N, dtype=torch.bool),
-                  agent.memory.initial_state(N), np.zeros(N), np.zeros(N, dtype=int))
+    carry = Carry.begin(agent, vec, config.seed)
     rows, t0, steps, recent = [], time.perf_counter(), 0, []
     bar = _progress(iterations, config)
     for iteration in range(iterations):
@@ -299,11 +314,8 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
         b, carry, finished = collect(agent, vec, carry, T, sampler, config.reward_scale)
         steps += N * T
 
-        # 2. Advantages. V(o_{t+1}) is the next step's value, unless the episode ended after t.
-        following = torch.cat([b["value"][1:], b["last_value"][None]], dim=0)  # (T, N)
-        next_values = torch.where(b["done"].bool(), b["next_value"], following)
-        advantages = gae(b["reward"], b["value"], next_values, b["done"], config.gamma, config.gae_lambda)
-        returns = advantages + b["value"]
+        # 2. Advantages.
+        advantages, returns = segment_advantages(b, config.gamma, config.gae_lambda)
 
         # 3. Update: replay each environment's segment from the stored state, in parallel.
         seq = {k: b[k].transpose(0, 1) for k in ("obs", "start", "action", "logp", "logits", "value")}  # (N, T, ...)

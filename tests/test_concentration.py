@@ -145,25 +145,20 @@ def test_bad_action():
         env.step(3)
 
 
-def play(env, policy, seed):
-    obs, _ = env.reset(seed=seed)
-    total = 0.0
-    while True:
-        obs, reward, terminated, truncated, _ = env.step(policy(obs))
-        total += reward
-        if terminated or truncated:
-            return total
+class RandomPlayer:
+    def __init__(self, rng):
+        self.rng = rng
+
+    def act(self, obs):
+        return int(self.rng.integers(3))
 
 
 @pytest.mark.parametrize("n", [8, 10, 12])
 def test_perfect_memory_clears_the_table_and_random_play_does_not(n):
     from gcmlite.concentration import RememberingPlayer
+    from gcmlite.imitation import record_games
 
     env = Concentration(n)
-    remembering = []
-    for seed in range(20):
-        player = RememberingPlayer(n)  # a fresh memory per game
-        remembering.append(play(env, player.act, seed))
-    rng = np.random.default_rng(0)
-    random = [play(env, lambda obs: int(rng.integers(3)), seed) for seed in range(20)]
-    assert np.mean(remembering) > 0.95 and np.mean(random) < 0.3
+    remembering = record_games(env, lambda: RememberingPlayer(n), 20, seed=0)[2]  # a fresh memory per game
+    random = record_games(env, lambda: RandomPlayer(np.random.default_rng(0)), 20, seed=0)[2]
+    assert remembering.mean() > 0.95 and random.mean() < 0.3
