@@ -387,12 +387,10 @@ def play_episode(agent: Agent, env, seed: int = 0, greedy: bool = False) -> dict
     ``greedy`` picks the most likely action; otherwise actions are sampled (as in training).
     ``seed`` seeds the environment, the sampling and GCM's noise seed: the same seed, the same
     episode."""
-    from .gcm import GCM
-
     sampler = torch.Generator().manual_seed(seed)
     obs, info = env.reset(seed=seed)
-    state = agent.memory.initial_state(1, generator=sampler) if isinstance(agent.memory, GCM) else None
     is_gcm = isinstance(agent.memory, GCM)
+    state = agent.memory.initial_state(1, generator=sampler) if is_gcm else None
     rec = {"obs": [], "actions": [], "rewards": [], "infos": [info], "edges": []}
     done = False
     while not done:
