@@ -41,7 +41,8 @@ from .gcm import GCM
 from .learned import LearnedPrior
 from .priors import DensePrior, EmptyPrior, IdentityPrior, SpatialPrior, TemporalPrior
 
-__all__ = ["PPOConfig", "Agent", "Carry", "collect", "segment_advantages", "make_memory", "make_prior", "make_envs", "train", "load_agent", "play_episode",
+__all__ = ["PPOConfig", "Agent", "Carry", "collect", "segment_advantages", "make_agent", "make_memory",
+           "make_prior", "make_envs", "train", "load_agent", "play_episode",
            "MEMORY_MODELS", "PRIORS"]
 
 MEMORY_MODELS = ("mlp", "lstm", "gru", "gtrxl", "dnc", "gcm", "gcml")
@@ -202,6 +203,14 @@ def gae(rewards, values, next_values, dones, gamma, lam):
     return adv
 
 
+def make_agent(config: PPOConfig, env) -> "Agent":
+    """The agent of ``config`` for one environment: its observation size, its actions, and the
+    named parts of its observation (``env.unwrapped.layout``, read by the identity and spatial priors)."""
+    layout = getattr(env.unwrapped, "layout", None)
+    memory = make_memory(config, int(np.prod(env.observation_space.shape)), layout)
+    return Agent(memory, int(env.action_space.n))
+
+
 def segment_advantages(b: dict, gamma: float, lam: float) -> tuple[torch.Tensor, torch.Tensor]:
     """GAE advantages and value targets (T, N) of a segment from :func:`collect`. V(o_{t+1}) is
     the next step's value, unless the episode ended after t (then its bootstrap, or 0)."""
@@ -293,9 +302,7 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
     torch.set_num_threads(config.threads)
     vec = make_envs(config)
     torch.manual_seed(config.seed)  # after the environments, whatever they load, so the agent's init is the seed's
-    obs_size = int(np.prod(vec.single_observation_space.shape))
-    layout = getattr(vec.envs[0].unwrapped, "layout", None)  # the observation's named parts
-    agent = Agent(make_memory(config, obs_size, layout), int(vec.single_action_space.n))
+    agent = make_agent(config, vec.envs[0])
     optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate, eps=1e-5)
     sampler = torch.Generator().manual_seed(config.seed)
     N, T = config.num_envs, config.num_steps
@@ -369,8 +376,7 @@ def load_agent(path: str | Path) -> tuple[Agent, dict]:
     config = PPOConfig(**{**result["config"], "gcm_offsets": tuple(result["config"]["gcm_offsets"]),
                           "identity_keys": tuple(result["config"]["identity_keys"])})
     env = gymnasium.make(config.env_id, **config.env_kwargs)
-    layout = getattr(env.unwrapped, "layout", None)
-    agent = Agent(make_memory(config, int(np.prod(env.observation_space.shape)), layout), int(env.action_space.n))
+    agent = make_agent(config, env)
     agent.load_state_dict(torch.load(weights, weights_only=True))
     env.close()
     return agent.eval(), result
