@@ -24,15 +24,76 @@ import platform
 import statistics
 import subprocess
 import time
+from dataclasses import dataclass, fields, is_dataclass
 from pathlib import Path
 
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+from torch.utils.flop_counter import FlopCounterMode
 
 from .gcm import GCM, SPARSE_FROM
+from .graph import GraphState
 from .priors import TemporalPrior
 
 HIDDEN = 32
 FEATURES = 4
+
+
+# -- counting work: exact and the same on every machine ------------------------------------------
+
+@dataclass(frozen=True)
+class Work:
+    """What one call did, counted rather than timed.
+
+    Attributes:
+        flops: floating-point operations of its matrix products (2 per multiply-add), as
+            ``torch.utils.flop_counter`` counts them. Element-wise work (activations,
+            gathers, sums over a neighbourhood) is not included.
+        ops: how many aten operators it called: each is at least one kernel launch, so this
+            is the fixed per-call overhead, and, for a loop, its sequential depth.
+    """
+
+    flops: int
+    ops: int
+
+
+class _OpCounter(TorchDispatchMode):
+    def __init__(self):
+        super().__init__()
+        self.calls = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        self.calls += 1
+        return func(*args, **(kwargs or {}))
+
+
+def _inplace_addmm_flops(self_shape, a_shape, b_shape, *args, out_shape=None, **kwargs) -> int:
+    return 2 * a_shape[0] * a_shape[1] * b_shape[1]  # GraphConv adds W_2 agg in place
+
+
+def work(fn, *args, **kwargs) -> Work:
+    """Count the matrix-product flops and operator calls of ``fn(*args, **kwargs)`` (no grad)."""
+    counter = _OpCounter()
+    flops = FlopCounterMode(display=False, custom_mapping={torch.ops.aten.addmm_: _inplace_addmm_flops})
+    with torch.no_grad(), flops, counter:
+        fn(*args, **kwargs)
+    return Work(int(flops.get_total_flops()), counter.calls)
+
+
+def state_bytes(state) -> int:
+    """Bytes held by a memory state (a GCM's :class:`GraphState` or a baseline's state)."""
+    if not (isinstance(state, GraphState) or (is_dataclass(state) and not isinstance(state, type))):
+        raise TypeError(f"state_bytes needs a memory state (GraphState or a baseline's state); "
+                        f"got {type(state).__name__}")
+
+    def size(value) -> int:
+        if isinstance(value, torch.Tensor):
+            return value.numel() * value.element_size()
+        if isinstance(value, (tuple, list)):
+            return sum(size(v) for v in value)
+        raise TypeError(f"state field of type {type(value).__name__} is not a tensor")
+
+    return sum(size(getattr(state, f.name)) for f in fields(state))
 
 
 def median_times(fns: dict, repeats: int, inner: int = 1) -> dict:
