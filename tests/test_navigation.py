@@ -359,3 +359,55 @@ def test_loading_the_vae_leaves_torchs_random_state_alone():
     before = torch.random.get_rng_state()
     nav.load_vae()
     assert torch.equal(before, torch.random.get_rng_state())
+
+
+# -- the scripted explorer: what a memory of places is worth -----------------------------------
+
+from gcmlite.navigation import ExplorerPlayer, play_explorer
+
+
+def _blind_env(**kwargs):
+    return nav.NavigationEnv(encoder=lambda images: torch.zeros(len(images), nav.LATENT_SIZE), **kwargs)
+
+
+def test_explorer_acts_with_valid_actions_and_never_walks_into_walls_on_purpose():
+    env = _blind_env(episode_steps=64)
+    env.reset(seed=0)
+    player = ExplorerPlayer(remember=True, seed=0)
+    for _ in range(64):
+        action = player.act(env)
+        assert action in (nav.LEFT, nav.RIGHT, nav.FORWARD)
+        _, _, _, _, info = env.step(action)
+        assert not info["collided"]  # it only steps forward where its lookahead found room
+
+
+def test_explorer_is_deterministic_given_its_seed():
+    a = play_explorer(_blind_env(episode_steps=64), remember=True, num_episodes=2, seed=3)
+    b = play_explorer(_blind_env(episode_steps=64), remember=True, num_episodes=2, seed=3)
+    assert np.array_equal(a, b)
+
+
+def test_remembering_where_it_was_paid_is_worth_more_than_forgetting():
+    env = _blind_env(episode_steps=256)
+    remembering = play_explorer(env, remember=True, num_episodes=4, seed=0)
+    forgetting = play_explorer(env, remember=False, num_episodes=4, seed=0)
+    assert remembering.mean() > forgetting.mean() + 0.2
+
+
+def test_explorer_refuses_an_env_that_is_not_navigation():
+    import gymnasium
+    with pytest.raises(TypeError, match="NavigationEnv"):
+        ExplorerPlayer().act(gymnasium.make("CartPole-v1"))
+
+
+def test_clear_paths_agrees_with_clear_path():
+    rng = np.random.default_rng(0)
+    for name in nav.plan_names():
+        plan = FloorPlan.load(name)
+        for _ in range(20):
+            a = rng.uniform(0, plan.size)
+            targets = a + rng.normal(0, 1.0, (30, 2))
+            expected = [plan.clear_path(a, b, nav.AGENT_RADIUS) for b in targets]
+            assert plan.clear_paths(a, targets, nav.AGENT_RADIUS).tolist() == expected
+    with pytest.raises(ValueError, match="targets"):
+        plan.clear_paths(a, targets[0])
