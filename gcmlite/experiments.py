@@ -120,12 +120,17 @@ def concentration_runs(scale_name: str | None = None, base: PPOConfig | None = N
 #: Navigation: the paper's prior ablation (GCM with each prior, and the FlatLocal and FlatGlobal
 #: variants: one graph layer, spatial radius r or 2r), then GCM against the other models.
 #: GCM aggregates by mean here, as in the paper.
-NAV_RADIUS = 1.0  # metres, the spatial prior's c
+#: The spatial prior's c, in metres. The paper's text does not give it; the configuration of its
+#: published experiment code (smorad/graph-conv-memory-paper, src/cfg/spatial_sweep.py) uses
+#: 0.25 m, one forward step. Chapter 9 shows why it matters: with c = 1 m a vertex's neighbours
+#: are mostly its last few steps, and they cannot tell a revisited place from a new one.
+NAV_RADIUS = 0.25
 NAVIGATION_MODELS = {
     "gcm_empty": {"memory": "gcm", "gcm_prior": "empty"},
     "gcm_dense": {"memory": "gcm", "gcm_prior": "dense"},
     "gcm_temporal": {"memory": "gcm", "gcm_prior": "temporal"},
     "gcm_spatial": {"memory": "gcm", "gcm_prior": "spatial"},
+    "gcm_spatial_1m": {"memory": "gcm", "gcm_prior": "spatial", "spatial_radius": 1.0},  # c = 1 m instead
     "gcm_learned": {"memory": "gcm", "gcm_prior": "learned"},
     "gcm_flatlocal": {"memory": "gcm", "gcm_prior": "spatial", "gcm_graph_layers": 1},
     "gcm_flatglobal": {"memory": "gcm", "gcm_prior": "spatial", "gcm_graph_layers": 1,
@@ -135,7 +140,8 @@ NAVIGATION_MODELS = {
 NAVIGATION = {
     "quick": {"sizes": (16,), "models": ("gcm_spatial", "gcm_empty"), "seeds": (0,), "total_steps": 100_000},
     "book": {"sizes": (8, 16, 32), "models": ("gcm_empty", "gcm_dense", "gcm_temporal", "gcm_spatial", "gcm_learned",
-                                             "gcm_flatlocal", "gcm_flatglobal", "mlp", "lstm", "gtrxl"),
+                                             "gcm_flatlocal", "gcm_flatglobal", "mlp", "lstm", "gtrxl",
+                                             "gcm_spatial_1m"),
              "seeds": (0, 1, 2), "total_steps": 500_000},
     "paper": {"sizes": (8, 16, 32), "models": tuple(NAVIGATION_MODELS), "seeds": (0, 1, 2), "total_steps": 10_000_000},
 }

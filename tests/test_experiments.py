@@ -10,9 +10,12 @@ def test_book_scale_run_lists():
     assert len(ex.cartpole_runs("book")) == 7 * 3
     assert len(ex.concentration_runs("book")) == 3 * 6 * 3
     nav = ex.navigation_runs("book")
-    assert len(nav) == 3 * 10 * 3 and {c.gcm_aggregation for c in nav if c.memory == "gcm"} == {"mean"}
+    assert len(nav) == 3 * 11 * 3 and {c.gcm_aggregation for c in nav if c.memory == "gcm"} == {"mean"}
     flat = [c for c in nav if ex.label(c) == "gcm_flatglobal"]
     assert all(c.gcm_graph_layers == 1 and c.spatial_radius == 2 * ex.NAV_RADIUS for c in flat)
+    radius = {ex.label(c): c.spatial_radius for c in nav if c.gcm_prior == "spatial" and c.gcm_graph_layers is None}
+    assert radius == {"gcm_spatial": ex.NAV_RADIUS, "gcm_spatial_1m": 1.0}
+    assert ex.NAV_RADIUS == 0.25  # one forward step, as in the paper's experiment code
     assert {ex.run_path(c, ex.DATA).parent.name for c in nav} == {"z8", "z16", "z32"}
 
 
