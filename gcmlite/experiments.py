@@ -21,6 +21,7 @@ import argparse
 import json
 import math
 import os
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
@@ -223,10 +224,12 @@ def confidence_band(results: list[dict], key: str = "return_100"):
     n = min(len(s) for s, _ in curves)
     steps = curves[0][0][:n]
     values = np.stack([v[:n] for _, v in curves])  # (seeds, iterations)
-    mean = np.nanmean(values, axis=0)
-    if len(results) < 2:
-        return steps, mean, mean, mean
-    half = T_95[len(results) - 1] * np.nanstd(values, axis=0, ddof=1) / math.sqrt(len(results))
+    with warnings.catch_warnings():  # iterations before any episode ended are NaN for every seed
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean = np.nanmean(values, axis=0)
+        if len(results) < 2:
+            return steps, mean, mean, mean
+        half = T_95[len(results) - 1] * np.nanstd(values, axis=0, ddof=1) / math.sqrt(len(results))
     return steps, mean, mean - half, mean + half
 
 
