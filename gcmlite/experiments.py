@@ -94,13 +94,17 @@ def cartpole_value_runs(scale_name: str | None = None, base: PPOConfig | None = 
 CONCENTRATION_MODELS = {
     "gcm_identity": {"memory": "gcm", "gcm_prior": "temporal+identity"},
     "gcm_temporal": {"memory": "gcm", "gcm_prior": "temporal"},
+    # The identity prior's neighbourhoods grow with every sighting of a value; mean aggregation
+    # keeps the layer's input bounded where the paper's sum does not (Chapter 8).
+    "gcm_identity_mean": {"memory": "gcm", "gcm_prior": "temporal+identity", "gcm_aggregation": "mean"},
     **{m: {"memory": m} for m in ("mlp", "lstm", "gru", "gtrxl", "gcml", "dnc")},
 }
 
 #: The concentration game: numbers of cards, models, seeds and steps at each scale.
 CONCENTRATION = {
     "quick": {"cards": (8,), "models": ("gcm_identity", "gcm_temporal"), "seeds": (0,), "total_steps": 200_000},
-    "book": {"cards": (8, 10, 12), "models": ("gcm_identity", "gcm_temporal", "mlp", "lstm", "gtrxl", "gcml"),
+    "book": {"cards": (8, 10, 12), "models": ("gcm_identity", "gcm_temporal", "mlp", "lstm", "gtrxl", "gcml",
+                                             "gcm_identity_mean"),
              "seeds": (0, 1, 2), "total_steps": 1_000_000},
     "paper": {"cards": (8, 10, 12), "models": tuple(CONCENTRATION_MODELS), "seeds": (0, 1, 2),
               "total_steps": 10_000_000},

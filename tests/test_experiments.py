@@ -8,7 +8,10 @@ from gcmlite import experiments as ex
 
 def test_book_scale_run_lists():
     assert len(ex.cartpole_runs("book")) == 7 * 3
-    assert len(ex.concentration_runs("book")) == 3 * 6 * 3
+    conc = ex.concentration_runs("book")
+    assert len(conc) == 3 * 7 * 3
+    assert {ex.label(c): c.gcm_aggregation for c in conc if c.memory == "gcm"} == {
+        "gcm_identity": "sum", "gcm_temporal": "sum", "gcm_identity_mean": "mean"}
     nav = ex.navigation_runs("book")
     assert len(nav) == 3 * 11 * 3 and {c.gcm_aggregation for c in nav if c.memory == "gcm"} == {"mean"}
     flat = [c for c in nav if ex.label(c) == "gcm_flatglobal"]
