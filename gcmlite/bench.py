@@ -32,7 +32,6 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 from .gcm import GCM, SPARSE_FROM
-from .graph import GraphState
 from .priors import TemporalPrior
 
 HIDDEN = 32
@@ -82,7 +81,7 @@ def work(fn, *args, **kwargs) -> Work:
 
 def state_bytes(state) -> int:
     """Bytes held by a memory state (a GCM's :class:`GraphState` or a baseline's state)."""
-    if not (isinstance(state, GraphState) or (is_dataclass(state) and not isinstance(state, type))):
+    if not is_dataclass(state) or isinstance(state, type):  # GraphState and the baselines' states are dataclasses
         raise TypeError(f"state_bytes needs a memory state (GraphState or a baseline's state); "
                         f"got {type(state).__name__}")
 

@@ -127,8 +127,9 @@ def concentration_runs(scale_name: str | None = None, base: PPOConfig | None = N
 #: GCM aggregates by mean here, as in the paper.
 #: The spatial prior's c, in metres. The paper's text does not give it; the configuration of its
 #: published experiment code (smorad/graph-conv-memory-paper, src/cfg/spatial_sweep.py) uses
-#: 0.25 m, one forward step. Chapter 9 shows why it matters: with c = 1 m a vertex's neighbours
-#: are mostly its last few steps, and they cannot tell a revisited place from a new one.
+#: 0.25 m, one forward step. Chapter 9 shows why it matters: with c = 1 m most of a vertex's
+#: neighbours lie farther than the reward's 0.2 m, and GCM tells a revisited place from a new
+#: one much less well.
 NAV_RADIUS = 0.25
 NAVIGATION_MODELS = {
     "gcm_empty": {"memory": "gcm", "gcm_prior": "empty"},
