@@ -252,17 +252,12 @@ class FloorPlan:
 
     def clear_path(self, a, b, radius: float = 0.0) -> bool:
         """Whether a disc of ``radius`` moves in a straight line from a (2,) to b (2,) touching no wall."""
-        a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-        s0, s1 = self.segments[:, :2], self.segments[:, 2:]  # (S, 2)
-        move = np.concatenate([a, b])[None]  # (1, 4)
-        crosses = ((_cross(b - a, s0 - a) * _cross(b - a, s1 - a) < 0)
-                   & (_cross(s1 - s0, a - s0) * _cross(s1 - s0, b - s0) < 0))  # (S,) proper crossings
-        gap = np.minimum.reduce([point_segment_distance(a, self.segments), point_segment_distance(b, self.segments),
-                                 point_segment_distance(s0, move)[:, 0], point_segment_distance(s1, move)[:, 0]])
-        return bool(not crosses.any() and gap.min() > radius and self.free(b))
+        return bool(self.clear_paths(a, np.asarray(b, dtype=np.float64)[None], radius)[0])
 
     def clear_paths(self, a, targets, radius: float = 0.0) -> np.ndarray:
-        """:meth:`clear_path` from one point a (2,) to many targets (P, 2) at once -> bool (P,)."""
+        """:meth:`clear_path` from one point a (2,) to many targets (P, 2) at once -> bool (P,):
+        no proper crossing of a wall segment, no wall within ``radius`` of the path, and the
+        target on the floor."""
         a, b = np.asarray(a, dtype=np.float64), np.asarray(targets, dtype=np.float64)
         if a.shape != (2,) or b.ndim != 2 or b.shape[1] != 2:
             raise ValueError(f"need a of shape (2,) and targets of shape (P, 2); got {a.shape} and {b.shape}")

@@ -400,7 +400,7 @@ def test_explorer_refuses_an_env_that_is_not_navigation():
         ExplorerPlayer().act(gymnasium.make("CartPole-v1"))
 
 
-def test_clear_paths_agrees_with_clear_path():
+def test_clear_paths_to_many_targets_agree_with_one_at_a_time():
     rng = np.random.default_rng(0)
     for name in nav.plan_names():
         plan = FloorPlan.load(name)
