@@ -52,8 +52,10 @@ The observation is a float32 vector of OBS_SIZE = 72, laid out as :attr:`Navigat
 - ``latent`` (8:72): the VAE's latent mean of the depth image (clipped to +-LATENT_BOUND = 100
   so that the observation space is bounded; the shipped VAE's means stay within +-7).
 
-The encoder runs on one image per step, on one torch thread (``encoder_threads``): a step
-takes about 0.15 ms without it and 0.7 ms with it on one CPU core.
+The encoder runs on one image per step, on one torch thread (``encoder_threads``), and is most
+of a step's cost (``python -m gcmlite.navigation bench`` measures it). Several envs stepped
+together by a :class:`NavigationVectorEnv` (what PPO uses) encode their images in one batch
+instead, with the same results.
 
 The true world position and heading, the plan's name and whether the move was blocked are in
 ``info``. With ``observation="depth"`` the observation is the (32, 32) image instead.
@@ -67,18 +69,21 @@ import json
 import math
 import sys
 import time
+from copy import deepcopy
 from pathlib import Path
 
 import gymnasium
 import numpy as np
 import torch
 from gymnasium import spaces
+from gymnasium.vector.utils import concatenate
 
 from .vae import IMAGE_SIZE, LATENT_SIZE, BetaVAE, evaluate_vae, pretrain_vae
 
 __all__ = [
     "FloorPlan", "plan_names", "cast_rays", "column_angles", "depth_image", "NavigationEnv", "NAVIGATION",
     "random_walk_images", "load_vae", "draw_plan", "EPISODE_STEPS", "ExplorerPlayer", "play_explorer",
+    "NavigationVectorEnv",
 ]
 
 NAVIGATION = "gcmlite/Navigation-v0"
@@ -424,7 +429,7 @@ class NavigationEnv(gymnasium.Env):
         if observation == "depth":
             self.layout = None
             self.observation_space = spaces.Box(0.0, 1.0, (IMAGE_SIZE, IMAGE_SIZE), dtype=np.float32)
-            self._encode = None
+            self.encoder = self._encode = None
         else:
             self.layout = dict(self.OBS)
             reach = max(math.hypot(*p.size) for p in self.plans)  # no plan lets the agent get farther
@@ -433,7 +438,9 @@ class NavigationEnv(gymnasium.Env):
             low = -high
             low[self.OBS["action"]] = 0.0
             self.observation_space = spaces.Box(low, high, dtype=np.float32)
-            self._encode = self._make_encoder(encoder if encoder is not None else load_vae(vae_path), encoder_threads)
+            self.encoder = encoder if encoder is not None else load_vae(vae_path)
+            self._encode = self._make_encoder(self.encoder, encoder_threads)
+        self._pending: list | None = None  # a NavigationVectorEnv's: (observation, image) left to encode
         self.plan: FloorPlan | None = None
 
     @staticmethod
@@ -534,6 +541,9 @@ class NavigationEnv(gymnasium.Env):
         c, s = math.cos(self.start_heading), math.sin(self.start_heading)
         obs[self.OBS["position"]] = c * dx + s * dy, -s * dx + c * dy  # ahead, left of the start heading
         obs[self.OBS["action"].start + (0 if self.last_action is None else self.last_action + 1)] = 1.0
+        if self._pending is not None:  # the vector env fills in the latent, with the other envs' images
+            self._pending.append((obs, image))
+            return obs
         with torch.inference_mode(), torch_threads(self.encoder_threads):
             z = self._encode(torch.from_numpy(image)[None, None])[0].numpy()  # (64,)
         obs[self.OBS["latent"]] = np.clip(z, -LATENT_BOUND, LATENT_BOUND)
@@ -543,6 +553,58 @@ class NavigationEnv(gymnasium.Env):
 if NAVIGATION not in gymnasium.registry:
     # The time limit is the environment's own (episode_steps), not a wrapper's.
     gymnasium.register(id=NAVIGATION, entry_point=NavigationEnv)
+
+
+class NavigationVectorEnv(gymnasium.vector.SyncVectorEnv):
+    """gymnasium's SyncVectorEnv over NavigationEnvs (latent observations), encoding in one batch.
+
+    Each env steps as it would alone but leaves the latent of its observation blank; after a
+    step (or reset) of all envs, the encoder runs once on all their images, final observations
+    of ended episodes included, and fills the latents in. The results are those of a
+    SyncVectorEnv over the same envs, bit for bit when the encoder is a BetaVAE (its
+    ``encode_each``; tests/test_navigation.py checks it). Takes the arguments of SyncVectorEnv;
+    the envs must share one encoder.
+    """
+
+    def __init__(self, env_fns, **kwargs):
+        super().__init__(env_fns, **kwargs)
+        self._worlds = [env.unwrapped for env in self.envs]
+        for w in self._worlds:
+            if not isinstance(w, NavigationEnv):
+                raise ValueError(f"NavigationVectorEnv steps NavigationEnvs; got {type(w).__name__}")
+            if w.observation != "latent":
+                raise ValueError(f"NavigationVectorEnv encodes latent observations; an env has observation={w.observation!r}")
+        encoder, self._threads = self._worlds[0].encoder, self._worlds[0].encoder_threads
+        if any(w.encoder is not encoder for w in self._worlds):
+            raise ValueError("the envs of a NavigationVectorEnv must share one encoder (the default VAE is shared)")
+        if isinstance(encoder, BetaVAE):
+            self._encode_each = encoder.encode_each
+        else:  # any callable: one image at a time, as the env itself calls it
+            fn = self._worlds[0]._encode
+            self._encode_each = lambda x: torch.cat([fn(x[i:i + 1]) for i in range(len(x))])
+        for w in self._worlds:
+            w._pending = []
+
+    def reset(self, *, seed=None, options=None):
+        _, info = super().reset(seed=seed, options=options)
+        return self._encode_pending(), info
+
+    def step(self, actions):
+        _, reward, terminated, truncated, info = super().step(actions)
+        return self._encode_pending(), reward, terminated, truncated, info
+
+    def _encode_pending(self):
+        pending = [item for w in self._worlds for item in w._pending]  # (observation, image) in order
+        images = torch.from_numpy(np.stack([image for _, image in pending]))[:, None]  # (P, 1, 32, 32)
+        with torch.inference_mode(), torch_threads(self._threads):
+            z = self._encode_each(images).numpy()  # (P, 64)
+        for (obs, _), row in zip(pending, z):
+            obs[NavigationEnv.OBS["latent"]] = np.clip(row, -LATENT_BOUND, LATENT_BOUND)
+        for w in self._worlds:
+            w._pending.clear()
+        # The observations were batched before their latents were in: batch them again.
+        self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
+        return deepcopy(self._observations) if self.copy else self._observations
 
 
 # -- data for the VAE ----------------------------------------------------------------------

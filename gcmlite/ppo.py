@@ -223,8 +223,10 @@ def segment_advantages(b: dict, gamma: float, lam: float) -> tuple[torch.Tensor,
 def make_envs(config: PPOConfig) -> gymnasium.vector.SyncVectorEnv:
     # SAME_STEP autoreset: the step that ends an episode returns the next episode's first
     # observation, and the last one in info["final_obs"].
+    # Navigation's vector env encodes all the envs' images in one batch (same results, faster).
     fns = [lambda: gymnasium.make(config.env_id, **config.env_kwargs) for _ in range(config.num_envs)]
-    return gymnasium.vector.SyncVectorEnv(fns, autoreset_mode=gymnasium.vector.AutoresetMode.SAME_STEP)
+    vector = envs.VECTOR_ENVS.get(config.env_id, gymnasium.vector.SyncVectorEnv)
+    return vector(fns, autoreset_mode=gymnasium.vector.AutoresetMode.SAME_STEP)
 
 
 @dataclass

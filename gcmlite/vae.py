@@ -84,6 +84,18 @@ class BetaVAE(nn.Module):
         """Images (B, [1,] 32, 32) -> the latent mean (B, L): what the agent observes."""
         return self.encode_dist(images)[0]
 
+    def encode_each(self, images) -> Tensor:
+        """Like :meth:`encode`, but each row has exactly the bits ``encode`` gives that image alone.
+
+        A batch is several times faster than one image at a time. The convolutions give every
+        image the same result at any batch size (tests/test_navigation.py checks it), but a
+        matrix product rounds differently over many rows than over one (by about 1e-7), so the
+        final linear map runs row by row. The navigation runs in data/ were made one image at a
+        time; with this, a vector env that encodes a step's images together reproduces them.
+        """
+        h = self.encoder(_as_images(images))  # (B, c3 * 16)
+        return torch.cat([self.mean(row[None]) for row in h])  # (B, L)
+
     def decode(self, z: Tensor) -> Tensor:
         """Latents (B, L) -> images (B, 1, 32, 32) in [0, 1]."""
         return self.decoder(self.expand(z))

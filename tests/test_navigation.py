@@ -235,6 +235,53 @@ def test_the_encoder_runs_on_one_thread_and_restores_the_count():
         torch.set_num_threads(1)
 
 
+def test_encode_each_gives_every_image_the_bits_it_gets_alone():
+    vae = nav.load_vae()
+    images = torch.from_numpy(nav.random_walk_images(40, seed=3))[:, None]
+    with torch.inference_mode():
+        alone = torch.cat([vae.encode(images[i:i + 1]) for i in range(len(images))])
+        for size in (1, 3, 8, 40):
+            together = torch.cat([vae.encode_each(images[i:i + size]) for i in range(0, len(images), size)])
+            assert torch.equal(together, alone), size
+
+
+def vector_runs(vector, num_envs=4, steps=60, seed=0):
+    """Observations, rewards, flags and final observations of a vector env under fixed random actions."""
+    fns = [lambda: gymnasium.make(nav.NAVIGATION, episode_steps=20) for _ in range(num_envs)]
+    vec = vector(fns, autoreset_mode=gymnasium.vector.AutoresetMode.SAME_STEP)
+    obs, _ = vec.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    out = [obs]
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = vec.step(rng.integers(3, size=num_envs))
+        final = [info["final_obs"][i] for i in np.nonzero(terminated | truncated)[0]]
+        out += [obs, reward, terminated, truncated, *final]
+    return out
+
+
+def test_the_vector_env_gives_what_one_env_at_a_time_gives():
+    batched, one_by_one = vector_runs(nav.NavigationVectorEnv), vector_runs(gymnasium.vector.SyncVectorEnv)
+    assert len(batched) == len(one_by_one) > 4 * 60  # episodes of 20 steps: final observations are compared too
+    for a, b in zip(batched, one_by_one):
+        np.testing.assert_array_equal(a, b)
+    assert np.abs(batched[0][:, NavigationEnv.OBS["latent"]]).max() > 0.1  # the latents are there
+
+
+def test_ppo_steps_navigation_with_the_vector_env():
+    from gcmlite.ppo import PPOConfig, make_envs
+    assert isinstance(make_envs(PPOConfig(env_id=nav.NAVIGATION, num_envs=2)), nav.NavigationVectorEnv)
+    assert type(make_envs(PPOConfig(num_envs=2))) is gymnasium.vector.SyncVectorEnv
+
+
+def test_the_vector_env_wants_latent_navigation_envs():
+    with pytest.raises(ValueError, match="latent"):
+        nav.NavigationVectorEnv([lambda: NavigationEnv(observation="depth")])
+    with pytest.raises(ValueError, match="NavigationEnv"):
+        nav.NavigationVectorEnv([lambda: gymnasium.make("CartPole-v1")])
+    with pytest.raises(ValueError, match="one encoder"):
+        nav.NavigationVectorEnv([lambda: NavigationEnv(), lambda: NavigationEnv(encoder=BetaVAE())])
+
+
 @pytest.mark.parametrize("observation", ["latent", "depth"])
 def test_env_checker(observation):
     env = gymnasium.make(nav.NAVIGATION, observation=observation)
