@@ -21,14 +21,23 @@ book: setup
 	GCMLITE_SCALE=$(SCALE) $(BIN)/jupyter-book build . -W --keep-going
 	@echo "open _build/html/index.html"
 
-# Unit tests of gcmlite; then every chapter under nbval (its assertions check its claims) and,
-# side by side with it (each executes every chapter, on one core), the book build with
-# warnings as errors; then a check that the book's pages show their figures.
+# Unit tests of gcmlite; then every chapter under nbval (its assertions check its claims), in
+# two groups side by side, one per core: Chapter 9 (the longest) alone, every other chapter in
+# the other. nbval keeps the outputs it executes (book/chapters/conftest.py), and the book is
+# built from them with warnings as errors, executing nothing again; then a check that the
+# book's pages show their figures.
+LONG_CHAPTERS := book/chapters/09_navigation.ipynb
+OTHER_CHAPTERS := $(filter-out $(LONG_CHAPTERS),$(sort $(wildcard book/chapters/*.ipynb)))
+NBVAL := GCMLITE_SCALE=quick $(BIN)/python -m pytest --nbval-lax -p no:cacheprovider --executed-into _build/executed
+
 test: setup
 	$(BIN)/python -m pytest tests
-	GCMLITE_SCALE=quick $(BIN)/python -m pytest --nbval-lax -p no:cacheprovider book/chapters > _nbval.log 2>&1 & \
-	nbval=$$!; $(MAKE) book SCALE=quick; book=$$?; wait $$nbval; status=$$?; cat _nbval.log; rm -f _nbval.log; \
-	test $$status -eq 0 && test $$book -eq 0
+	rm -rf _build/executed _build/stage && mkdir -p _build
+	$(NBVAL) $(LONG_CHAPTERS) > _build/nbval-long.log 2>&1 & long=$$!; \
+	$(NBVAL) $(OTHER_CHAPTERS) > _build/nbval-other.log 2>&1; other=$$?; wait $$long; long=$$?; \
+	cat _build/nbval-other.log _build/nbval-long.log; test $$long -eq 0 && test $$other -eq 0
+	$(BIN)/python tests/stage_book.py _build/executed _build/stage
+	$(BIN)/jupyter-book build _build/stage --path-output . -W --keep-going
 	$(BIN)/python tests/check_book_html.py _build/html
 
 clean:

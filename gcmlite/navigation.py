@@ -777,8 +777,10 @@ def draw_plan(plan, path=None, heading: float | None = None, ax=None, starts: bo
 
 
 # -- command line ---------------------------------------------------------------------------
-def bench(steps: int = 2000, seed: int = 0) -> dict:
-    """Env steps per second with depth observations and with latent ones (random actions)."""
+def bench(steps: int = 2000, seed: int = 0, num_envs: int = 8) -> dict:
+    """Env steps per second under random actions: one env with depth observations, one with
+    latent ones, and ``num_envs`` latent envs stepped together by gymnasium's SyncVectorEnv
+    (one encoder call per env) and by a NavigationVectorEnv (one call per step)."""
     out = {}
     for observation in ("depth", "latent"):
         env = NavigationEnv(observation=observation)
@@ -790,6 +792,15 @@ def bench(steps: int = 2000, seed: int = 0) -> dict:
             if truncated:
                 env.reset()
         out[observation] = steps / (time.perf_counter() - t0)
+    mode = gymnasium.vector.AutoresetMode.SAME_STEP
+    for name, vector in (("SyncVectorEnv", gymnasium.vector.SyncVectorEnv), ("NavigationVectorEnv", NavigationVectorEnv)):
+        vec = vector([NavigationEnv for _ in range(num_envs)], autoreset_mode=mode)
+        rng = np.random.default_rng(seed)
+        vec.reset(seed=seed)
+        t0 = time.perf_counter()
+        for _ in range(max(1, steps // num_envs)):
+            vec.step(rng.integers(3, size=num_envs))
+        out[f"{num_envs} x latent, {name}"] = num_envs * max(1, steps // num_envs) / (time.perf_counter() - t0)
     return out
 
 
@@ -814,7 +825,7 @@ def main(argv=None):
     torch.set_num_threads(args.threads)
     if args.command == "bench":
         for observation, rate in bench(args.steps).items():
-            print(f"{observation:>6}: {rate:8.0f} steps/s")
+            print(f"{observation:>31}: {rate:6.0f} steps/s")
         return
 
     from .bench import git_revision

@@ -458,3 +458,9 @@ def test_clear_paths_to_many_targets_agree_with_one_at_a_time():
             assert plan.clear_paths(a, targets, nav.AGENT_RADIUS).tolist() == expected
     with pytest.raises(ValueError, match="targets"):
         plan.clear_paths(a, targets[0])
+
+
+def test_bench_measures_every_way_of_stepping():
+    rates = nav.bench(steps=8, num_envs=2)
+    assert list(rates) == ["depth", "latent", "2 x latent, SyncVectorEnv", "2 x latent, NavigationVectorEnv"]
+    assert all(r > 0 for r in rates.values())
