@@ -22,20 +22,22 @@ book: setup
 	@echo "open _build/html/index.html"
 
 # Unit tests of gcmlite; then every chapter under nbval (its assertions check its claims), in
-# two groups side by side, one per core: Chapter 9 (the longest) alone, every other chapter in
-# the other. nbval keeps the outputs it executes (book/chapters/conftest.py), and the book is
-# built from them with warnings as errors, executing nothing again; then a check that the
-# book's pages show their figures.
-LONG_CHAPTERS := book/chapters/09_navigation.ipynb
-OTHER_CHAPTERS := $(filter-out $(LONG_CHAPTERS),$(sort $(wildcard book/chapters/*.ipynb)))
+# two groups side by side, one per core, of about equal run time (`pytest --durations=0`
+# measures each cell): Chapters 4, 7 and 8 in one, the others in the other. nbval keeps the
+# outputs it executes (book/chapters/conftest.py), and the book is built from them with
+# warnings as errors, executing nothing again; then a check that the book's pages show their
+# figures.
+CHAPTERS := $(sort $(wildcard book/chapters/*.ipynb))
+GROUP_A := $(filter book/chapters/04_% book/chapters/07_% book/chapters/08_%,$(CHAPTERS))
+GROUP_B := $(filter-out $(GROUP_A),$(CHAPTERS))
 NBVAL := GCMLITE_SCALE=quick $(BIN)/python -m pytest --nbval-lax -p no:cacheprovider --executed-into _build/executed
 
 test: setup
 	$(BIN)/python -m pytest tests
 	rm -rf _build/executed _build/stage && mkdir -p _build
-	$(NBVAL) $(LONG_CHAPTERS) > _build/nbval-long.log 2>&1 & long=$$!; \
-	$(NBVAL) $(OTHER_CHAPTERS) > _build/nbval-other.log 2>&1; other=$$?; wait $$long; long=$$?; \
-	cat _build/nbval-other.log _build/nbval-long.log; test $$long -eq 0 && test $$other -eq 0
+	$(NBVAL) $(GROUP_A) > _build/nbval-a.log 2>&1 & a=$$!; \
+	$(NBVAL) $(GROUP_B) > _build/nbval-b.log 2>&1; b=$$?; wait $$a; a=$$?; \
+	cat _build/nbval-a.log _build/nbval-b.log; test $$a -eq 0 && test $$b -eq 0
 	$(BIN)/python tests/stage_book.py _build/executed _build/stage
 	$(BIN)/jupyter-book build _build/stage --path-output . -W --keep-going
 	$(BIN)/python tests/check_book_html.py _build/html
