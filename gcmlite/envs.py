@@ -47,7 +47,7 @@ if STATELESS_CARTPOLE not in gymnasium.registry:
                        reward_threshold=195.0)
 
 from .concentration import CONCENTRATION, Concentration  # noqa: E402,F401  (registers the card game)
-from .navigation import NAVIGATION, NavigationEnv, NavigationVectorEnv  # noqa: E402,F401  (registers the 2D navigation world)
+from .navigation import NAVIGATION, NavigationEnv, NavigationVectorEnv  # noqa: E402,F401  (registers the 2D world)
 
 # Vector envs faster than gymnasium's SyncVectorEnv for an env id, with the same results.
 VECTOR_ENVS = {NAVIGATION: NavigationVectorEnv}

@@ -573,7 +573,8 @@ class NavigationVectorEnv(gymnasium.vector.SyncVectorEnv):
             if not isinstance(w, NavigationEnv):
                 raise ValueError(f"NavigationVectorEnv steps NavigationEnvs; got {type(w).__name__}")
             if w.observation != "latent":
-                raise ValueError(f"NavigationVectorEnv encodes latent observations; an env has observation={w.observation!r}")
+                raise ValueError("NavigationVectorEnv encodes latent observations; "
+                                 f"an env has observation={w.observation!r}")
         encoder, self._threads = self._worlds[0].encoder, self._worlds[0].encoder_threads
         if any(w.encoder is not encoder for w in self._worlds):
             raise ValueError("the envs of a NavigationVectorEnv must share one encoder (the default VAE is shared)")
@@ -793,14 +794,15 @@ def bench(steps: int = 2000, seed: int = 0, num_envs: int = 8) -> dict:
                 env.reset()
         out[observation] = steps / (time.perf_counter() - t0)
     mode = gymnasium.vector.AutoresetMode.SAME_STEP
-    for name, vector in (("SyncVectorEnv", gymnasium.vector.SyncVectorEnv), ("NavigationVectorEnv", NavigationVectorEnv)):
+    rounds = max(1, steps // num_envs)
+    for vector in (gymnasium.vector.SyncVectorEnv, NavigationVectorEnv):
         vec = vector([NavigationEnv for _ in range(num_envs)], autoreset_mode=mode)
         rng = np.random.default_rng(seed)
         vec.reset(seed=seed)
         t0 = time.perf_counter()
-        for _ in range(max(1, steps // num_envs)):
+        for _ in range(rounds):
             vec.step(rng.integers(3, size=num_envs))
-        out[f"{num_envs} x latent, {name}"] = num_envs * max(1, steps // num_envs) / (time.perf_counter() - t0)
+        out[f"{num_envs} x latent, {vector.__name__}"] = num_envs * rounds / (time.perf_counter() - t0)
     return out
 
 

@@ -89,10 +89,14 @@ class BetaVAE(nn.Module):
 
         A batch is several times faster than one image at a time. The convolutions give every
         image the same result at any batch size (tests/test_navigation.py checks it), but a
-        matrix product rounds differently over many rows than over one (by about 1e-7), so the
-        final linear map runs row by row. The navigation runs in data/ were made one image at a
-        time; with this, a vector env that encodes a step's images together reproduces them.
+        matrix product rounds differently over many rows than over one (by up to about 1e-6),
+        so the final linear map runs row by row. The navigation runs in data/ were made one image
+        at a time; with this, a vector env that encodes a step's images together reproduces them.
+        Eval mode only: in training mode batch norm would mix the images of a batch.
         """
+        if self.training:
+            raise RuntimeError("encode_each needs eval mode (vae.eval()): in training mode batch norm "
+                               "mixes the images of a batch")
         h = self.encoder(_as_images(images))  # (B, c3 * 16)
         return torch.cat([self.mean(row[None]) for row in h])  # (B, L)
 

@@ -464,3 +464,8 @@ def test_bench_measures_every_way_of_stepping():
     rates = nav.bench(steps=8, num_envs=2)
     assert list(rates) == ["depth", "latent", "2 x latent, SyncVectorEnv", "2 x latent, NavigationVectorEnv"]
     assert all(r > 0 for r in rates.values())
+
+
+def test_encode_each_wants_eval_mode():
+    with pytest.raises(RuntimeError, match="eval mode"):
+        BetaVAE().train().encode_each(torch.zeros(2, 32, 32))
