@@ -30,7 +30,8 @@ def stage(executed: Path, target: Path) -> None:
         a, b = nbformat.read(stored, as_version=4), nbformat.read(ran, as_version=4)
         if [(c.cell_type, c.source) for c in a.cells] != [(c.cell_type, c.source) for c in b.cells]:
             problems.append(f"{stored.name}: its cells differ from those nbval ran")
-        unrun = [k for k, c in enumerate(c for c in b.cells if c.cell_type == "code") if c.execution_count is None]
+        code = [cell for cell in b.cells if cell.cell_type == "code"]
+        unrun = [k for k, cell in enumerate(code) if cell.execution_count is None]
         if unrun:
             problems.append(f"{stored.name}: code cells {unrun} were not run")
     if problems:

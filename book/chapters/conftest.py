@@ -31,9 +31,8 @@ class KeepOutputs:
     @pytest.hookimpl(hookwrapper=True)
     def pytest_runtest_call(self, item):
         yield  # the cell runs (and may fail); its outputs are kept either way
-        cell = getattr(item, "cell", None)
         outputs = getattr(item, "test_outputs", None)
-        if cell is None or outputs is None:
+        if outputs is None:
             return  # not an nbval cell, or it was skipped
         self.notebooks.setdefault(str(item.fspath), {})[item.cell_num] = outputs
 
