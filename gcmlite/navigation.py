@@ -149,6 +149,14 @@ def _cross(u, v):
     return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
 
 
+def _gap(px, py, x0, y0, ex, ey) -> float:
+    """:func:`point_segment_distance` of one point to one segment (x0, y0) + s (ex, ey), in floats."""
+    apx, apy = px - x0, py - y0
+    t = min(max((apx * ex + apy * ey) / max(ex * ex + ey * ey, 1e-300), 0.0), 1.0)
+    qx, qy = apx - t * ex, apy - t * ey
+    return math.sqrt(qx * qx + qy * qy)
+
+
 class FloorPlan:
     """A floor plan: a grid of wall and floor cells, CELL metres each, with its wall segments.
 
@@ -169,6 +177,8 @@ class FloorPlan:
         self.height, self.width = self.wall.shape  # cells
         self.size = (self.width * CELL, self.height * CELL)  # metres east, north
         self.segments = wall_segments(self.wall)  # (S, 4)
+        self._walls = [(x0, y0, x1, y1, x1 - x0, y1 - y0, min(x0, x1), max(x0, x1), min(y0, y1), max(y0, y1))
+                       for x0, y0, x1, y1 in self.segments.tolist()]  # for clear_path
         rows, cols = np.nonzero(self.grid == "S")
         if len(rows) == 0:
             rows, cols = np.nonzero(~self.wall)
@@ -256,8 +266,32 @@ class FloorPlan:
         return ok if ok.ndim else bool(ok)
 
     def clear_path(self, a, b, radius: float = 0.0) -> bool:
-        """Whether a disc of ``radius`` moves in a straight line from a (2,) to b (2,) touching no wall."""
-        return bool(self.clear_paths(a, np.asarray(b, dtype=np.float64)[None], radius)[0])
+        """Whether a disc of ``radius`` moves in a straight line from a (2,) to b (2,) touching no wall.
+
+        The rule of :meth:`clear_paths`, for one move, in plain floats: every env step asks it
+        once, and on a few dozen segments numpy's cost per call, not the arithmetic, sets the
+        time (about 20 times slower). Walls whose bounding box lies farther than ``radius`` (plus
+        a centimetre) from the move's are skipped, since they can neither cross the move nor
+        come within ``radius``; the others get the operations of :meth:`clear_paths` in the same
+        order, so both give the same answer (tests/test_navigation.py checks it).
+        """
+        ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
+        row, col = self.height - 1 - math.floor(by / CELL), math.floor(bx / CELL)  # as cell_of
+        if not (0 <= row < self.height and 0 <= col < self.width) or self.wall[row, col]:
+            return False  # the target is not on the floor
+        reach = radius + 0.01
+        lo_x, hi_x, lo_y, hi_y = min(ax, bx) - reach, max(ax, bx) + reach, min(ay, by) - reach, max(ay, by) + reach
+        dx, dy = bx - ax, by - ay
+        for x0, y0, x1, y1, ex, ey, left, right, bottom, top in self._walls:
+            if right < lo_x or left > hi_x or top < lo_y or bottom > hi_y:
+                continue
+            if ((dx * (y0 - ay) - dy * (x0 - ax)) * (dx * (y1 - ay) - dy * (x1 - ax)) < 0
+                    and (ex * (ay - y0) - ey * (ax - x0)) * (ex * (by - y0) - ey * (bx - x0)) < 0):
+                return False  # the move crosses this wall
+            if min(_gap(ax, ay, x0, y0, ex, ey), _gap(bx, by, x0, y0, ex, ey),
+                   _gap(x0, y0, ax, ay, dx, dy), _gap(x1, y1, ax, ay, dx, dy)) <= radius:
+                return False
+        return True
 
     def clear_paths(self, a, targets, radius: float = 0.0) -> np.ndarray:
         """:meth:`clear_path` from one point a (2,) to many targets (P, 2) at once -> bool (P,):

@@ -460,6 +460,24 @@ def test_clear_paths_to_many_targets_agree_with_one_at_a_time():
         plan.clear_paths(a, targets[0])
 
 
+def test_one_move_in_floats_agrees_with_the_vectorised_rule():
+    """clear_path (plain floats, far walls skipped) answers as clear_paths does, on env-like moves:
+    0.25 m steps from points near the start cells, many of them touching or crossing walls."""
+    rng = np.random.default_rng(1)
+    answers = []
+    for name in nav.plan_names():
+        plan = FloorPlan.load(name)
+        for _ in range(1500):
+            a = plan.starts[rng.integers(len(plan.starts))] + rng.uniform(-0.6, 0.6, 2)
+            heading = rng.uniform(0, 2 * math.pi)
+            b = a + nav.STEP * np.array([math.cos(heading), math.sin(heading)])
+            radius = float(rng.choice([0.0, nav.AGENT_RADIUS, 0.2]))
+            answers.append((plan.clear_path(a, b, radius), bool(plan.clear_paths(a, b[None], radius)[0])))
+    one, many = np.array(answers).T
+    assert (one == many).all(), f"{(one != many).sum()} of {len(one)} moves disagree"
+    assert one.sum() > 200 and (~one).sum() > 200  # both kinds of move were tried
+
+
 def test_bench_measures_every_way_of_stepping():
     rates = nav.bench(steps=8, num_envs=2)
     assert list(rates) == ["depth", "latent", "2 x latent, SyncVectorEnv", "2 x latent, NavigationVectorEnv"]
