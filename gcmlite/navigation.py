@@ -177,6 +177,8 @@ class FloorPlan:
         self.height, self.width = self.wall.shape  # cells
         self.size = (self.width * CELL, self.height * CELL)  # metres east, north
         self.segments = wall_segments(self.wall)  # (S, 4)
+        a, e = self.segments[:, :2], self.segments[:, 2:] - self.segments[:, :2]
+        self._rays = (a[:, 0].copy(), a[:, 1].copy(), e[:, 0].copy(), e[:, 1].copy())  # for cast_rays
         self._walls = [(x0, y0, x1, y1, x1 - x0, y1 - y0, min(x0, x1), max(x0, x1), min(y0, y1), max(y0, y1))
                        for x0, y0, x1, y1 in self.segments.tolist()]  # for clear_path
         rows, cols = np.nonzero(self.grid == "S")
@@ -348,22 +350,30 @@ def cast_rays(plan: FloorPlan, xy, heading: float, num_rays: int = NUM_RAYS, fov
     if num_rays < 1 or not 0 < fov_deg < 180 or not 0 <= min_range < max_range:
         raise ValueError(f"need num_rays >= 1, 0 < fov_deg < 180 and 0 <= min_range < max_range; got "
                          f"num_rays={num_rays}, fov_deg={fov_deg}, range=[{min_range}, {max_range}]")
-    offsets = column_angles(num_rays, fov_deg)  # (R,)
+    offsets, cosines = _columns(num_rays, fov_deg)  # (R,) each
     angles = heading + offsets
-    d = np.stack([np.cos(angles), np.sin(angles)], 1)  # (R, 2) ray directions
-    a = plan.segments[:, :2]
-    e = plan.segments[:, 2:] - a  # (S, 2)
-    w = a - xy  # (S, 2)
+    dx, dy = np.cos(angles)[:, None], np.sin(angles)[:, None]  # (R, 1) ray directions
+    ax, ay, ex, ey = plan._rays  # (S,) each: the segments' starts a and extents e
+    wx, wy = ax - xy[0], ay - xy[1]  # (S,) w = a - xy
     # xy + t d = a + s e  =>  t = (w x e) / (d x e),  s = (w x d) / (d x e)
-    denom = _cross(d[:, None], e[None])  # (R, S)
+    denom = dx * ey - dy * ex  # (R, S)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = _cross(w, e)[None] / denom  # (R, S)
-        s = _cross(w[None], d[:, None]) / denom  # (R, S)
+        t = (wx * ey - wy * ex) / denom  # (R, S)
+        s = (wx * dy - wy * dx) / denom  # (R, S)
     hit = (np.abs(denom) > 1e-12) & (t > 0) & (s >= 0) & (s <= 1)
     dist = np.where(hit, t, np.inf).min(1)  # (R,)
     if planar:
-        dist = dist * np.cos(offsets)
+        dist = dist * cosines
     return np.clip(dist, min_range, max_range)
+
+
+@functools.lru_cache(maxsize=None)
+def _columns(num_rays: int, fov_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    offsets = column_angles(num_rays, fov_deg)
+    cosines = np.cos(offsets)
+    for array in (offsets, cosines):
+        array.setflags(write=False)
+    return offsets, cosines
 
 
 def depth_image(distances, size: int = IMAGE_SIZE, fov_deg: float = FOV_DEG) -> np.ndarray:
