@@ -486,6 +486,7 @@ class NavigationEnv(gymnasium.Env):
             self._encode = self._make_encoder(self.encoder, encoder_threads)
         self._pending: list | None = None  # a NavigationVectorEnv's: (observation, image) left to encode
         self.plan: FloorPlan | None = None
+        self._image: tuple | None = None  # (pose, its depth image), the last one rendered
 
     @staticmethod
     def _make_encoder(encoder, threads):
@@ -571,8 +572,11 @@ class NavigationEnv(gymnasium.Env):
 
     # -- what the agent sees ---------------------------------------------------------------
     def depth(self) -> np.ndarray:
-        """The (32, 32) depth image the agent sees now."""
-        return depth_image(cast_rays(self.plan, self.xy, self.heading))
+        """The (32, 32) depth image the agent sees now (a fresh copy; rendered once per pose)."""
+        pose = (self.plan, float(self.xy[0]), float(self.xy[1]), self.heading)
+        if self._image is None or self._image[0] != pose:
+            self._image = pose, depth_image(cast_rays(self.plan, self.xy, self.heading))
+        return self._image[1].copy()
 
     def _observation(self) -> np.ndarray:
         image = self.depth()  # (32, 32)

@@ -218,6 +218,20 @@ def test_latent_is_the_vae_mean_of_the_depth_image():
     np.testing.assert_allclose(obs[NavigationEnv.OBS["latent"]], z, atol=1e-6)
 
 
+def test_depth_is_the_image_of_the_current_pose():
+    env = NavigationEnv([room()], observation="depth")
+    image, _ = env.reset(seed=3)
+    for action in (FORWARD, LEFT, FORWARD, FORWARD, RIGHT):
+        expected = depth_image(cast_rays(env.plan, env.xy, env.heading))
+        np.testing.assert_array_equal(env.depth(), expected)
+        np.testing.assert_array_equal(image, expected)
+        env.depth()[:] = 0.0  # a copy: writing to it changes nothing
+        np.testing.assert_array_equal(env.depth(), expected)
+        image = env.step(action)[0]
+    env.xy = env.xy + [0.3, 0.0]  # a pose set by hand is rendered anew
+    np.testing.assert_array_equal(env.depth(), depth_image(cast_rays(env.plan, env.xy, env.heading)))
+
+
 def test_the_encoder_runs_on_one_thread_and_restores_the_count():
     seen = []
 
