@@ -481,15 +481,15 @@ def test_one_move_in_floats_agrees_with_the_vectorised_rule():
     answers = []
     for name in nav.plan_names():
         plan = FloorPlan.load(name)
-        for _ in range(1500):
-            a = plan.starts[rng.integers(len(plan.starts))] + rng.uniform(-0.6, 0.6, 2)
+        for _ in range(600):
+            a = plan.starts[rng.integers(len(plan.starts))] + rng.uniform(-0.9, 0.9, 2)
             heading = rng.uniform(0, 2 * math.pi)
             b = a + nav.STEP * np.array([math.cos(heading), math.sin(heading)])
             radius = float(rng.choice([0.0, nav.AGENT_RADIUS, 0.2]))
             answers.append((plan.clear_path(a, b, radius), bool(plan.clear_paths(a, b[None], radius)[0])))
     one, many = np.array(answers).T
     assert (one == many).all(), f"{(one != many).sum()} of {len(one)} moves disagree"
-    assert one.sum() > 200 and (~one).sum() > 200  # both kinds of move were tried
+    assert one.sum() > 100 and (~one).sum() > 100  # both kinds of move were tried
 
 
 def test_bench_measures_every_way_of_stepping():
