@@ -23,12 +23,12 @@ book: setup
 
 # Unit tests of gcmlite; then every chapter under nbval (its assertions check its claims), in
 # two groups side by side, one per core, of about equal run time (`pytest --durations=0`
-# measures each cell): Chapters 4, 7, 8 and 10 in one, the others in the other. nbval keeps the
+# measures each cell): Chapters 7, 8 and 10 in one, the others in the other. nbval keeps the
 # outputs it executes (book/chapters/conftest.py), and the book is built from them with
 # warnings as errors, executing nothing again; then a check that the book's pages show their
 # figures.
 CHAPTERS := $(sort $(wildcard book/chapters/*.ipynb))
-GROUP_A := $(filter book/chapters/04_% book/chapters/07_% book/chapters/08_% book/chapters/10_%,$(CHAPTERS))
+GROUP_A := $(filter book/chapters/07_% book/chapters/08_% book/chapters/10_%,$(CHAPTERS))
 GROUP_B := $(filter-out $(GROUP_A),$(CHAPTERS))
 NBVAL := GCMLITE_SCALE=quick $(BIN)/python -m pytest --nbval-lax -p no:cacheprovider --executed-into _build/executed
 
