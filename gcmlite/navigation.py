@@ -277,6 +277,8 @@ class FloorPlan:
         come within ``radius``; the others get the operations of :meth:`clear_paths` in the same
         order, so both give the same answer (tests/test_navigation.py checks it).
         """
+        if np.shape(a) != (2,) or np.shape(b) != (2,):
+            raise ValueError(f"need points a and b of shape (2,); got {np.shape(a)} and {np.shape(b)}")
         ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
         row, col = self.height - 1 - math.floor(by / CELL), math.floor(bx / CELL)  # as cell_of
         if not (0 <= row < self.height and 0 <= col < self.width) or self.wall[row, col]:

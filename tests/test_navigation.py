@@ -490,6 +490,8 @@ def test_one_move_in_floats_agrees_with_the_vectorised_rule():
     one, many = np.array(answers).T
     assert (one == many).all(), f"{(one != many).sum()} of {len(one)} moves disagree"
     assert one.sum() > 100 and (~one).sum() > 100  # both kinds of move were tried
+    with pytest.raises(ValueError, match="shape"):
+        plan.clear_path([1.0, 1.0, 0.0], [1.2, 1.0])
 
 
 def test_bench_measures_every_way_of_stepping():
