@@ -271,11 +271,12 @@ class FloorPlan:
         """Whether a disc of ``radius`` moves in a straight line from a (2,) to b (2,) touching no wall.
 
         The rule of :meth:`clear_paths`, for one move, in plain floats: every env step asks it
-        once, and on a few dozen segments numpy's cost per call, not the arithmetic, sets the
-        time (about 20 times slower). Walls whose bounding box lies farther than ``radius`` (plus
-        a centimetre) from the move's are skipped, since they can neither cross the move nor
-        come within ``radius``; the others get the operations of :meth:`clear_paths` in the same
-        order, so both give the same answer (tests/test_navigation.py checks it).
+        once, and on a few dozen segments numpy's cost per call, not the arithmetic, would set
+        the time (``python -m gcmlite.navigation bench`` measures a step). Walls whose bounding
+        box lies farther than ``radius`` (plus a centimetre) from the move's are skipped, since
+        they can neither cross the move nor come within ``radius``; the others get the operations
+        of :meth:`clear_paths` in the same order, so both give the same answer
+        (tests/test_navigation.py checks it).
         """
         if np.shape(a) != (2,) or np.shape(b) != (2,):
             raise ValueError(f"need points a and b of shape (2,); got {np.shape(a)} and {np.shape(b)}")
