@@ -17,11 +17,14 @@ once by K relaxed samples; every candidate edge receives a gradient, so phi trai
 
 The noise is a hash of (episode seed, t, i, k) rather than a draw from a running generator:
 stepping an episode one vertex at a time, replaying it in parallel, or replaying a segment
-from a saved state all see the same u, hence the same edges.
+from a saved state all see the same u, hence the same edges. Being a pure function of the
+rows, it is also kept for segments that are replayed again (PPO replays each segment once
+per epoch): see :meth:`LearnedPrior.noise`.
 """
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import torch
 from torch import Tensor, nn
@@ -102,6 +105,10 @@ class LearnedPrior(Prior):
         self.first_key = nn.Linear(width, hidden_size)
         self.first_query = nn.Linear(width, hidden_size, bias=False)
         self.rest = nn.Sequential(nn.LayerNorm(hidden_size), nn.ReLU(), nn.Linear(hidden_size, 1))
+        self._noise_rows: OrderedDict = OrderedDict()  # see noise()
+
+    #: How many rows of replayed noise :meth:`noise` keeps (the least recently used go first).
+    noise_rows = 64
 
     def features(self, v: Vertices) -> Tensor:
         x = positional_encoding(v.time, self.encoding_size).to(v.obs.dtype)  # (B, M, E)
@@ -114,11 +121,36 @@ class LearnedPrior(Prior):
         logit = self.rest(pair).squeeze(-1)  # (B, T, M)
         return logit.masked_fill(~v.candidates(), float("-inf"))
 
-    def dense(self, v: Vertices) -> Tensor:
+    def noise(self, v: Vertices, dtype=torch.float32) -> Tensor:
+        """The Gumbel noise g of Eq. (12) for the new vertices of ``v``: (B, T, M, K).
+
+        Each row's noise is a function of the row's episode seeds and times alone, and a
+        segment (T > 1) is usually replayed many times (PPO passes over each one once per
+        epoch, in a new order of rows), so the rows of segments are kept, up to ``noise_rows``
+        of them, and a row seen before gets its noise back instead of hashing it again: the
+        same numbers, made once. Single steps (T = 1) are not kept; they are not replayed."""
         T = v.num_new
+        seed, q_time, k_time = v.seed[:, -T:], v.time[:, -T:], v.time
+        if T == 1:
+            return gumbel_noise(seed, q_time, k_time, self.k, dtype)
+        rows = torch.cat([seed, q_time, k_time], dim=1).cpu().numpy()  # (B, 2T + M): all the noise depends on
+        keys = [(T, self.k, str(dtype), row.tobytes()) for row in rows]
+        kept = self._noise_rows
+        new = [b for b, key in enumerate(keys) if key not in kept]
+        if new:
+            b = torch.tensor(new, device=seed.device)
+            for key, row in zip((keys[i] for i in new), gumbel_noise(seed[b], q_time[b], k_time[b], self.k, dtype)):
+                kept[key] = row
+        for key in keys:
+            kept.move_to_end(key)
+        out = torch.stack([kept[key] for key in keys])
+        while len(kept) > self.noise_rows:
+            kept.popitem(last=False)
+        return out
+
+    def dense(self, v: Vertices) -> Tensor:
         logits = self.logits(v)
-        noise = gumbel_noise(v.seed[:, -T:], v.time[:, -T:], v.time, self.k, logits.dtype)
-        return straight_through_topk(logits, noise, self.temperature)
+        return straight_through_topk(logits, self.noise(v, logits.dtype), self.temperature)
 
     def sparse(self, v: Vertices) -> Edges:
         # Every allowed edge is listed, the unselected ones with weight 0 in value: the

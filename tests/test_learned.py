@@ -3,6 +3,7 @@ import pytest
 import torch
 
 import gcmlite as g
+import gcmlite.learned
 from gcmlite.graph import build_vertices
 from gcmlite.learned import gumbel_noise, positional_encoding, straight_through_topk
 
@@ -147,3 +148,42 @@ def test_bad_options():
         g.LearnedPrior(8, k=0)
     with pytest.raises(ValueError, match="temperature must be > 0"):
         g.LearnedPrior(8, k=2, temperature=0.0)
+
+
+def segment_vertices(M=40, T=8, B=3, seed=0):
+    """Vertices of B rows holding one episode each: M - T stored vertices, then T new ones."""
+    time = torch.arange(M).expand(B, M).clone()
+    return g.graph.Vertices(torch.zeros(B, M, 3), time, torch.zeros(B, M, dtype=torch.long), T,
+                            torch.arange(B) + 100 * seed, torch.zeros(B, dtype=torch.long))
+
+
+def fresh_noise(v, k):
+    T = v.num_new
+    return gumbel_noise(v.seed[:, -T:], v.time[:, -T:], v.time, k)
+
+
+def test_replayed_segments_get_their_noise_back_unchanged(monkeypatch):
+    prior = g.LearnedPrior(8, k=3)
+    v = segment_vertices()
+    first = prior.noise(v)
+    assert torch.equal(first, fresh_noise(v, 3)) and len(prior._noise_rows) == 3
+    # the same rows in another order (a new epoch): the kept rows, in that order
+    order = torch.tensor([2, 0, 1])
+    w = g.graph.Vertices(v.obs[order], v.time[order], v.episode[order], v.num_new, v.row_seed[order], v.row_episode[order])
+    assert torch.equal(prior.noise(w), first[order]) and len(prior._noise_rows) == 3
+    # the same seeds and new steps, but one earlier column an empty slot: noise of its own
+    u = segment_vertices()
+    u.time[:, 5], u.episode[:, 5] = -1, -1
+    assert torch.equal(prior.noise(u), fresh_noise(u, 3)) and len(prior._noise_rows) == 6
+    # single steps are not kept, and no more than noise_rows rows are
+    one = segment_vertices(M=20, T=1)
+    assert torch.equal(prior.noise(one), fresh_noise(one, 3)) and len(prior._noise_rows) == 6
+    for s in range(30):
+        x = segment_vertices(seed=s + 1)
+        assert torch.equal(prior.noise(x), fresh_noise(x, 3))
+    assert len(prior._noise_rows) == prior.noise_rows
+    # the least recently used rows went: the last segment is still kept, and not hashed again
+    made = []
+    monkeypatch.setattr(gcmlite.learned, "gumbel_noise", lambda *a: made.append(a) or gumbel_noise(*a))
+    assert torch.equal(prior.noise(x), fresh_noise(x, 3)) and not made
+    assert torch.equal(prior.noise(v), first) and len(made) == 1
