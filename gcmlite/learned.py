@@ -106,9 +106,11 @@ class LearnedPrior(Prior):
         self.first_query = nn.Linear(width, hidden_size, bias=False)
         self.rest = nn.Sequential(nn.LayerNorm(hidden_size), nn.ReLU(), nn.Linear(hidden_size, 1))
         self._noise_rows: OrderedDict = OrderedDict()  # see noise()
+        self._noise_numbers = 0  # how many numbers _noise_rows holds
 
-    #: How many rows of replayed noise :meth:`noise` keeps (the least recently used go first).
-    noise_rows = 64
+    #: How many numbers of replayed noise :meth:`noise` keeps at most (2^22: 16 MiB in float32);
+    #: the least recently used rows go first.
+    noise_numbers = 1 << 22
 
     def features(self, v: Vertices) -> Tensor:
         x = positional_encoding(v.time, self.encoding_size).to(v.obs.dtype)  # (B, M, E)
@@ -126,9 +128,10 @@ class LearnedPrior(Prior):
 
         Each row's noise is a function of the row's episode seeds and times alone, and a
         segment (T > 1) is usually replayed many times (PPO passes over each one once per
-        epoch, in a new order of rows), so the rows of segments are kept, up to ``noise_rows``
-        of them, and a row seen before gets its noise back instead of hashing it again: the
-        same numbers, made once. Single steps (T = 1) are not kept; they are not replayed."""
+        epoch, in a new order of rows), so the rows of segments are kept, up to
+        ``noise_numbers`` numbers in all, and a row seen before gets its noise back instead of
+        hashing it again: the same numbers, made once. Single steps (T = 1) are not kept; they
+        are not replayed."""
         T = v.num_new
         seed, q_time, k_time = v.seed[:, -T:], v.time[:, -T:], v.time
         if T == 1:
@@ -140,12 +143,14 @@ class LearnedPrior(Prior):
         if new:
             b = torch.tensor(new, device=seed.device)
             for key, row in zip((keys[i] for i in new), gumbel_noise(seed[b], q_time[b], k_time[b], self.k, dtype)):
+                if key not in kept:
+                    self._noise_numbers += row.numel()
                 kept[key] = row
         for key in keys:
             kept.move_to_end(key)
         out = torch.stack([kept[key] for key in keys])
-        while len(kept) > self.noise_rows:
-            kept.popitem(last=False)
+        while self._noise_numbers > self.noise_numbers:
+            self._noise_numbers -= kept.popitem(last=False)[1].numel()
         return out
 
     def dense(self, v: Vertices) -> Tensor:

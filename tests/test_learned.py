@@ -175,13 +175,20 @@ def test_replayed_segments_get_their_noise_back_unchanged(monkeypatch):
     u = segment_vertices()
     u.time[:, 5], u.episode[:, 5] = -1, -1
     assert torch.equal(prior.noise(u), fresh_noise(u, 3)) and len(prior._noise_rows) == 6
-    # single steps are not kept, and no more than noise_rows rows are
+    # single steps are not kept, and no more than noise_numbers numbers are
     one = segment_vertices(M=20, T=1)
     assert torch.equal(prior.noise(one), fresh_noise(one, 3)) and len(prior._noise_rows) == 6
+    row = first[0].numel()  # numbers in one row of noise
+    prior.noise_numbers = 10 * row
     for s in range(30):
         x = segment_vertices(seed=s + 1)
         assert torch.equal(prior.noise(x), fresh_noise(x, 3))
-    assert len(prior._noise_rows) == prior.noise_rows
+    assert len(prior._noise_rows) == 10 and prior._noise_numbers == 10 * row
+    # two rows of one call alike (the same episode and seed): kept once, counted once
+    twins = segment_vertices()
+    twins.row_seed[:] = 999
+    assert torch.equal(prior.noise(twins), fresh_noise(twins, 3))
+    assert prior._noise_numbers == sum(r.numel() for r in prior._noise_rows.values()) == 10 * row
     # the least recently used rows went: the last segment is still kept, and not hashed again
     made = []
     monkeypatch.setattr(gcmlite.learned, "gumbel_noise", lambda *a: made.append(a) or gumbel_noise(*a))
