@@ -179,6 +179,20 @@ def ppo_throughput(repeats: int, steps: int = 10_240, models=("mlp", "lstm", "gr
     return {"steps_per_second": sps, "ratio_to_mlp": {m: v / sps["mlp"] for m, v in sps.items()}, "steps": steps}
 
 
+def cpu_name() -> str:
+    """The processor, e.g. "AMD EPYC (x86_64, AVX2)": its model name, and the vector
+    instructions torch's kernels use on it, on which the last bits of float results depend."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model} ({platform.machine()}, {torch.backends.cpu.get_cpu_capability()})"
+
+
 def git_revision() -> str:
     try:
         return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True,

@@ -36,7 +36,7 @@ import torch
 from torch import nn
 
 from . import envs  # noqa: F401  (registers the environments)
-from .bench import git_revision
+from .bench import cpu_name, git_revision
 from .gcm import GCM
 from .learned import LearnedPrior
 from .priors import DensePrior, EmptyPrior, IdentityPrior, SpatialPrior, TemporalPrior
@@ -296,8 +296,8 @@ def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Gene
 
 
 def train(config: PPOConfig, out: str | Path | None = None, revision: str | None = None) -> dict:
-    """Train an agent; returns (and writes to ``out`` as JSON) the config, the git revision and
-    one row of metrics per iteration. The trained agent is in ``result["agent"]``; with ``out``,
+    """Train an agent; returns (and writes to ``out`` as JSON) the config, the git revision, the
+    torch version and the processor (see ``bench.cpu_name``), and one row of metrics per iteration. The trained agent is in ``result["agent"]``; with ``out``,
     its weights are also written beside the JSON (same name, ``.pt``; see :func:`load_agent`).
     ``revision``: that of the code running, if the caller read it when the code was loaded."""
     revision = revision or git_revision()  # of the code that runs, taken before it does
@@ -359,7 +359,7 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
     if bar is not None:
         bar.close()
     vec.close()
-    result = {"config": asdict(config), "git": revision, "torch": torch.__version__, "metrics": rows}
+    result = {"config": asdict(config), "git": revision, "torch": torch.__version__, "cpu": cpu_name(), "metrics": rows}
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Path(out).write_text(json.dumps(result, indent=1) + "\n")

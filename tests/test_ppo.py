@@ -125,6 +125,8 @@ def test_trained_agents_are_saved_and_load_back(tmp_path):
     result = train(PPOConfig(memory="gcml", seed=0, **SMALL), out=tmp_path / "run.json")
     agent, saved = load_agent(tmp_path / "run.json")
     assert saved["metrics"] == json.loads(json.dumps(result["metrics"]))
+    assert saved["git"] and saved["torch"] == torch.__version__  # what made the run, and on what
+    assert torch.backends.cpu.get_cpu_capability() in saved["cpu"]
     for (name, a), (_, b) in zip(agent.state_dict().items(), result["agent"].state_dict().items()):
         assert torch.equal(a, b), name
     (tmp_path / "run.pt").unlink()
