@@ -297,8 +297,9 @@ def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Gene
 
 def train(config: PPOConfig, out: str | Path | None = None, revision: str | None = None) -> dict:
     """Train an agent; returns (and writes to ``out`` as JSON) the config, the git revision, the
-    torch version and the processor (see ``bench.cpu_name``), and one row of metrics per iteration. The trained agent is in ``result["agent"]``; with ``out``,
-    its weights are also written beside the JSON (same name, ``.pt``; see :func:`load_agent`).
+    torch version, the processor (see ``bench.cpu_name``) and one row of metrics per iteration.
+    The trained agent is in ``result["agent"]``; with ``out``, its weights are also written
+    beside the JSON (same name, ``.pt``; see :func:`load_agent`).
     ``revision``: that of the code running, if the caller read it when the code was loaded."""
     revision = revision or git_revision()  # of the code that runs, taken before it does
     torch.set_num_threads(config.threads)
