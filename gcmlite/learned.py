@@ -145,7 +145,7 @@ class LearnedPrior(Prior):
             for key, row in zip((keys[i] for i in new), gumbel_noise(seed[b], q_time[b], k_time[b], self.k, dtype)):
                 if key not in kept:
                     self._noise_numbers += row.numel()
-                kept[key] = row
+                kept[key] = row.clone()  # its own storage, not a view of the batch's
         for key in keys:
             kept.move_to_end(key)
         out = torch.stack([kept[key] for key in keys])

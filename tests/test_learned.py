@@ -167,6 +167,8 @@ def test_replayed_segments_get_their_noise_back_unchanged(monkeypatch):
     v = segment_vertices()
     first = prior.noise(v)
     assert torch.equal(first, fresh_noise(v, 3)) and len(prior._noise_rows) == 3
+    # each kept row owns its storage: evicting it frees its numbers, not a view of the batch's
+    assert all(r.untyped_storage().nbytes() == r.numel() * r.element_size() for r in prior._noise_rows.values())
     # the same rows in another order (a new epoch): the kept rows, in that order
     order = torch.tensor([2, 0, 1])
     w = g.graph.Vertices(v.obs[order], v.time[order], v.episode[order], v.num_new, v.row_seed[order], v.row_episode[order])
