@@ -221,7 +221,7 @@ def main(argv=None) -> dict:
         "dense_vs_sparse": dense_vs_sparse(repeats, tuple(args.lengths)),
         "config": {"hidden": HIDDEN, "features": FEATURES, "repeats": repeats, "threads": args.threads,
                    "torch": torch.__version__, "python": platform.python_version(),
-                   "machine": platform.machine(), "git": git_revision()},
+                   "machine": platform.machine(), "cpu": cpu_name(), "git": git_revision()},
     }
     s, c = result["step_latency"], result["gcm_vs_lstm"]
     print("1. step latency, temporal {t-1, t-2}, |z| = 32 (median seconds per step)")
@@ -249,7 +249,7 @@ def main(argv=None) -> dict:
 def _main_ppo(args) -> dict:
     result = ppo_throughput(1 if args.quick else 3, 2_560 if args.quick else 10_240)
     result["config"] = {"hidden": HIDDEN, "threads": args.threads, "torch": torch.__version__,
-                        "machine": platform.machine(), "git": git_revision()}
+                        "machine": platform.machine(), "cpu": cpu_name(), "git": git_revision()}
     print("PPO training throughput, stateless CartPole, |z| = 32 (median env steps per second)")
     for m, sps in result["steps_per_second"].items():
         print(f"   {m:<6} {sps:8.0f} steps/s   {result['ratio_to_mlp'][m]:5.2f} x MLP")
