@@ -182,7 +182,7 @@ def ppo_throughput(repeats: int, steps: int = 10_240, models=("mlp", "lstm", "gr
 def cpu_name() -> str:
     """The processor, e.g. "AMD EPYC (x86_64, AVX2)": its model name, and the vector
     instructions torch's kernels use on it, on which the last bits of float results depend."""
-    model = platform.processor() or platform.machine()
+    model = platform.processor() or "unknown processor"  # replaced by the model name on Linux
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
