@@ -3,6 +3,7 @@
     python -m gcmlite.bench                 # all three, writes data/bench_core.json
     python -m gcmlite.bench --quick         # fewer repeats (a smoke run)
     python -m gcmlite.bench --ppo           # PPO training throughput of every memory model
+    python -m gcmlite.bench --update        # one PPO update: truncated segments against whole episodes
 
 1. Step latency of GCM (temporal prior {t-1, t-2}, |z| = 32) with t = 1000 stored vertices
    divided by t = 10, against the same ratio for a memory that recomputes the whole graph
@@ -179,6 +180,42 @@ def ppo_throughput(repeats: int, steps: int = 10_240, models=("mlp", "lstm", "gr
     return {"steps_per_second": sps, "ratio_to_mlp": {m: v / sps["mlp"] for m, v in sps.items()}, "steps": steps}
 
 
+def update_cost(repeats: int, models=("gcm", "lstm"), segment: int = 32, episode: int = 200,
+                num_envs: int = 8, epochs: int = 20) -> dict:
+    """Wall-clock of one PPO update (``epochs`` gradient steps on ``num_envs`` replayed rows,
+    as ``gcmlite.ppo.train`` does with one minibatch) for each model, replaying a truncated
+    ``segment`` from a stored mid-episode state against a whole ``episode`` from its first step,
+    on stateless CartPole's inputs (F = 2), |z| = 32. Rounds interleave the four contenders."""
+    import gymnasium
+
+    from .ppo import PPOConfig, make_agent
+
+    env = gymnasium.make("gcmlite/StatelessCartPole-v0")
+    fns = {}
+    for m in models:
+        torch.manual_seed(0)
+        agent = make_agent(PPOConfig(memory=m, hidden_size=HIDDEN), env)
+        optimizer = torch.optim.Adam(agent.parameters(), lr=1e-4, eps=1e-5)
+        with torch.no_grad():
+            _, _, stored = agent.heads(torch.randn(num_envs, episode - segment, 2))  # the state mid-episode
+        for name, length, state in (("segment", segment, stored), ("episode", episode, None)):
+            x = torch.randn(num_envs, length, 2)
+
+            def update(agent=agent, optimizer=optimizer, x=x, state=state):
+                for _ in range(epochs):
+                    logits, value, _ = agent.heads(x, state)
+                    loss = logits[:, -segment:].logsumexp(-1).mean() + value[:, -segment:].square().mean()
+                    optimizer.zero_grad()
+                    loss.backward()
+                    optimizer.step()
+
+            fns[f"{m} {name}"] = update
+    times = median_times(fns, repeats)
+    return {"seconds": times, "segment": segment, "episode": episode, "num_envs": num_envs, "epochs": epochs,
+            "episode_over_segment": {m: times[f"{m} episode"] / times[f"{m} segment"] for m in models},
+            "lstm_over_gcm": {k: times[f"lstm {k}"] / times[f"gcm {k}"] for k in ("segment", "episode")}}
+
+
 def cpu_name() -> str:
     """The processor, e.g. "AMD EPYC (x86_64, AVX2)": its model name, and the vector
     instructions torch's kernels use on it, on which the last bits of float results depend."""
@@ -208,12 +245,16 @@ def main(argv=None) -> dict:
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1: least noisy)")
     parser.add_argument("--ppo", action="store_true",
                         help="instead: PPO training throughput of every memory model on stateless CartPole")
+    parser.add_argument("--update", action="store_true",
+                        help="instead: one PPO update of GCM and the LSTM, truncated segments against whole episodes")
     parser.add_argument("--lengths", type=int, nargs="+", default=[25, 50, 100, 200, 1000, 5000],
                         help="episode lengths T for the dense/sparse sweep")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     if args.ppo:
         return _main_ppo(args)
+    if args.update:
+        return _main_update(args)
     repeats = 5 if args.quick else 25
     result = {
         "step_latency": step_latency(repeats),
@@ -255,6 +296,25 @@ def _main_ppo(args) -> dict:
         print(f"   {m:<6} {sps:8.0f} steps/s   {result['ratio_to_mlp'][m]:5.2f} x MLP")
     r = result["ratio_to_mlp"]
     print(f"   GCM / MLP = {r['gcm']:.2f} (target >= 0.5); GCM / LSTM = {r['gcm'] / r['lstm']:.2f} (target > 1)")
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.out}")
+    return result
+
+
+def _main_update(args) -> dict:
+    result = update_cost(3 if args.quick else 15)
+    result["config"] = {"hidden": HIDDEN, "threads": args.threads, "torch": torch.__version__,
+                        "machine": platform.machine(), "cpu": cpu_name(), "git": git_revision()}
+    n, e, s = result["num_envs"], result["epochs"], result["segment"]
+    print(f"4. one PPO update ({e} gradient steps, {n} rows), stateless CartPole, |z| = 32 (median seconds)")
+    print(f"   {'':6} {'segment of ' + str(s):>16} {'episode of ' + str(result['episode']):>16}   episode / segment")
+    for m, ratio in result["episode_over_segment"].items():
+        t = result["seconds"]
+        print(f"   {m:<6} {t[m + ' segment'] * 1e3:13.1f} ms {t[m + ' episode'] * 1e3:13.1f} ms   {ratio:6.2f}")
+    r = result["lstm_over_gcm"]
+    print(f"   LSTM / GCM: {r['segment']:.2f} on segments, {r['episode']:.2f} on whole episodes")
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(result, indent=2) + "\n")

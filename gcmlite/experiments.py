@@ -36,7 +36,7 @@ from .ppo import PPOConfig, train
 __all__ = ["scale", "CARTPOLE", "cartpole_runs", "CARTPOLE_VALUE", "cartpole_value_runs",
            "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs",
            "NAVIGATION", "NAVIGATION_MODELS", "navigation_runs", "run_all", "load_runs", "confidence_band",
-           "steps_to_reach", "DATA"]
+           "steps_to_reach", "stability", "PAPER_PPO", "RLLIB_DEFAULTS", "base_config", "HARNESS_VARIANTS", "CARTPOLE_HARNESS", "cartpole_harness_runs", "DATA"]
 
 SCALES = ("quick", "book", "paper")
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -48,6 +48,51 @@ def scale() -> str:
     if name not in SCALES:
         raise ValueError(f"GCMLITE_SCALE={name!r} is not a scale; choose one of {SCALES}")
     return name
+
+
+#: RLlib's defaults where the paper's table is silent, as PPOConfig fields: no observation or
+#: reward normalisation, torch's initialisation, a constant step size, an unbounded adaptive
+#: KL coefficient and no gradient clipping.
+RLLIB_DEFAULTS = {"obs_norm": False, "reward_norm": False, "ortho_init": False, "anneal_lr": False,
+                  "kl_coef_bounds": (0.0, math.inf), "max_grad_norm": math.inf}
+
+#: The paper's training settings (its appendix, "Experiment Hyperparameters"), value for value,
+#: as PPOConfig fields: what GCMLITE_SCALE=paper trains with. Where our PPO cannot take a value
+#: as it is, the comment says what stands in for it.
+PAPER_PPO = {
+    "cartpole": {**RLLIB_DEFAULTS, "gamma": 0.99, "vf_coef": 1e-5, "ent_coef": 0.0, "vf_clip": 10.0,
+                 "kl_target": 0.01, "kl_coef": 0.2, "clip_coef": 0.3, "learning_rate": 5e-5, "update_epochs": 30,
+                 "gae_lambda": 1.0,
+                 # batch 4000 = 200 environments x 20 steps, 20 being the truncation (max_seq_len) of
+                 # the paper's released CartPole configuration; minibatch 128 steps -> 25 minibatches
+                 # of 8 whole environments (160 steps), since minibatches here are environments
+                 "num_envs": 200, "num_steps": 20, "num_minibatches": 25, "replay": "segment"},
+    "concentration": {**RLLIB_DEFAULTS, "gamma": 0.99, "vf_coef": 1.0, "ent_coef": 0.0, "vf_clip": 10.0,
+                      "kl_target": 0.01, "kl_coef": 0.2, "clip_coef": 0.3, "learning_rate": 3e-4,
+                      "update_epochs": 30, "gae_lambda": 1.0,
+                      # batch 4000 = 40 environments x 100 steps in one minibatch; whole episodes
+                      "num_envs": 40, "num_steps": 100, "num_minibatches": 1, "replay": "episode"},
+    # The paper trained navigation with IMPALA. Here PPO stands in for it: V-trace's off-policy
+    # correction becomes PPO's clipped ratio (RLlib's 0.3, no KL penalty), and one SGD pass with
+    # a 1:1 experience replay ratio becomes two epochs over each batch.
+    "navigation": {**RLLIB_DEFAULTS, "gamma": 0.99, "vf_coef": 0.5, "ent_coef": 0.001, "max_grad_norm": 40.0,
+                   "learning_rate": 0.005, "update_epochs": 2, "gae_lambda": 1.0, "clip_coef": 0.3, "kl_coef": 0.0,
+                   # batch 1024 = 8 environments x 128 steps in one minibatch; whole episodes
+                   "num_envs": 8, "num_steps": 128, "num_minibatches": 1, "replay": "episode"},
+}
+
+#: What the paper's released configurations backpropagate through, where they differ from
+#: PPOConfig's default (truncated segments, as its CartPole configuration does): whole episodes
+#: in concentration and navigation. Used at every scale.
+REPLAY = {"concentration": "episode", "navigation": "episode"}
+
+
+def base_config(experiment: str, scale_name: str, **fields) -> PPOConfig:
+    """The PPOConfig every run of an experiment starts from at a scale: gcmlite's defaults (and
+    the paper's kind of replay) at quick and book scale, the paper's settings at paper scale."""
+    replay = {"replay": REPLAY[experiment]} if experiment in REPLAY else {}
+    paper = PAPER_PPO[experiment] if scale_name == "paper" else {}
+    return replace(PPOConfig(**fields), **{**replay, **paper})
 
 
 #: Stateless CartPole: which models, how many seeds and steps at each scale.
@@ -63,10 +108,41 @@ CARTPOLE = {
 def cartpole_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
     """The PPO configurations of the stateless CartPole experiment at a scale."""
     s = CARTPOLE[scale_name or scale()]
-    base = base or PPOConfig()
+    base = base or base_config("cartpole", scale_name or scale())
     return [replace(base, memory=m, seed=seed, total_steps=s["total_steps"], progress=False,
                     extra={"experiment": "cartpole", "scale": scale_name or scale()})
             for m in s["models"] for seed in s["seeds"]]
+
+
+#: What the harness does to the ranking: stateless CartPole trained by variants of the PPO
+#: harness, from the one the first book-scale runs used ("legacy": raw observations and
+#: rewards, torch's initialisation, constant step size, unbounded KL coefficient) to today's
+#: defaults, and the defaults with whole-episode replay. Each variant names the PPOConfig
+#: fields it sets; "defaults" sets none. One folder per variant (data/cartpole_harness/<variant>).
+HARNESS_VARIANTS = {
+    "legacy": {"obs_norm": False, "reward_norm": False, "ortho_init": False, "anneal_lr": False,
+               "kl_coef_bounds": (0.0, math.inf)},
+    "normalised": {"ortho_init": False, "anneal_lr": False, "kl_coef_bounds": (0.0, math.inf)},
+    "defaults": {},
+    "episode": {"replay": "episode"},
+}
+CARTPOLE_HARNESS = {
+    "quick": {"variants": ("legacy", "defaults"), "models": ("gcm",), "seeds": (0,), "total_steps": 50_000},
+    "book": {"variants": tuple(HARNESS_VARIANTS), "models": ("gcm", "lstm", "gru"), "seeds": (0, 1, 2),
+             "total_steps": 300_000},
+    "paper": {"variants": tuple(HARNESS_VARIANTS), "models": ("gcm", "lstm", "gru"), "seeds": (0, 1, 2),
+              "total_steps": 2_000_000},
+}
+
+
+def cartpole_harness_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
+    """Stateless CartPole under each variant of the harness (``HARNESS_VARIANTS``)."""
+    name = scale_name or scale()
+    s = CARTPOLE_HARNESS[name]
+    base = base or PPOConfig()
+    return [replace(base, **HARNESS_VARIANTS[v], memory=m, seed=seed, total_steps=s["total_steps"], progress=False,
+                    extra={"experiment": "cartpole_harness", "scale": name, "label": m, "subdir": v})
+            for v in s["variants"] for m in s["models"] for seed in s["seeds"]]
 
 
 #: A sensitivity run of stateless CartPole: the models that missed 195 on some seed, trained
@@ -115,7 +191,7 @@ def concentration_runs(scale_name: str | None = None, base: PPOConfig | None = N
     """The PPO configurations of the concentration experiment at a scale (one folder per n)."""
     name = scale_name or scale()
     s = CONCENTRATION[name]
-    base = base or PPOConfig(env_id=CONCENTRATION_ID)
+    base = base or base_config("concentration", name, env_id=CONCENTRATION_ID)
     return [replace(base, **CONCENTRATION_MODELS[m], seed=seed, total_steps=s["total_steps"], progress=False,
                     env_kwargs={"num_cards": n},
                     extra={"experiment": "concentration", "scale": name, "label": m, "subdir": f"n{n}"})
@@ -157,13 +233,15 @@ def navigation_runs(scale_name: str | None = None, base: PPOConfig | None = None
     """The PPO configurations of the navigation experiment at a scale (one folder per |z|)."""
     name = scale_name or scale()
     s = NAVIGATION[name]
-    base = base or PPOConfig(env_id=NAVIGATION_ID, gcm_aggregation="mean", spatial_radius=NAV_RADIUS)
+    base = base or base_config("navigation", name, env_id=NAVIGATION_ID, gcm_aggregation="mean",
+                               spatial_radius=NAV_RADIUS)
     return [replace(base, **NAVIGATION_MODELS[m], hidden_size=z, seed=seed, total_steps=s["total_steps"],
                     progress=False, extra={"experiment": "navigation", "scale": name, "label": m, "subdir": f"z{z}"})
             for z in s["sizes"] for m in s["models"] for seed in s["seeds"]]
 
 
-EXPERIMENTS = {"cartpole": cartpole_runs, "cartpole_value": cartpole_value_runs, "concentration": concentration_runs,
+EXPERIMENTS = {"cartpole": cartpole_runs, "cartpole_harness": cartpole_harness_runs,
+               "cartpole_value": cartpole_value_runs, "concentration": concentration_runs,
                "navigation": navigation_runs}
 
 
@@ -245,6 +323,16 @@ def steps_to_reach(result: dict, threshold: float = 195.0, key: str = "return_10
     return float(steps[hit[0]]) if len(hit) else math.inf
 
 
+def stability(result: dict, reach: float = 195.0, hold: float = 190.0, key: str = "return_100") -> float:
+    """After a run first reaches ``reach``, the share of its remaining iterations (that one
+    included) whose metric is at least ``hold``; NaN if it never reaches ``reach``."""
+    _, values = curve(result, key)
+    hit = np.nonzero(values >= reach)[0]
+    if not len(hit):
+        return math.nan
+    return float(np.mean(values[hit[0]:] >= hold))
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description="Run an experiment of the book at GCMLITE_SCALE.")
     parser.add_argument("experiment", choices=sorted(EXPERIMENTS))
@@ -253,7 +341,7 @@ def main(argv=None):
     parser.add_argument("--rerun", action="store_true", help="run again even where a file exists")
     parser.add_argument("--only", default=None, help="comma-separated labels to run (e.g. gcm_spatial,mlp)")
     parser.add_argument("--folders", default=None, help="comma-separated folders to run (e.g. n8 or z16,z32)")
-    parser.add_argument("--seeds", default=None, help="comma-separated seeds to run, of the scale's seeds")
+    parser.add_argument("--seeds", default=None, help="comma-separated seeds to run (default: the scale's)")
     args = parser.parse_args(argv)
     folder = Path(args.out) if args.out else DATA / args.experiment
     configs = EXPERIMENTS[args.experiment]()
@@ -261,8 +349,10 @@ def main(argv=None):
         configs = [c for c in configs if label(c) in args.only.split(",")]
     if args.folders:
         configs = [c for c in configs if c.extra.get("subdir") in args.folders.split(",")]
-    if args.seeds:
-        configs = [c for c in configs if str(c.seed) in args.seeds.split(",")]
+    if args.seeds:  # any seeds, also beyond the scale's (e.g. 3,4,5 to check untuned seeds)
+        seeds = [int(s) for s in args.seeds.split(",")]
+        first = configs[0].seed if configs else None
+        configs = [replace(c, seed=s) for c in configs if c.seed == first for s in seeds]
     print(f"{args.experiment} at scale {scale()}: {len(configs)} runs into {folder}")
     run_all(configs, folder, args.workers, skip_existing=not args.rerun)
 

@@ -8,13 +8,18 @@ The loop, top to bottom:
 1. Rollout. ``num_envs`` gymnasium environments step together for ``num_steps`` steps. The
    memory is called one step at a time, ``y, state = memory(o_t, state, start_t)``, where
    ``start_t`` marks the first observation of an episode, so the memory resets exactly there.
-   The memory state at the start of the segment is stored.
+   The memory state at the start of the segment is stored. Observations are normalised by a
+   running mean and variance, and rewards by a running spread of the discounted return, before
+   anything reads them (both statistics are part of the agent, so they travel with it).
 2. Advantages. Generalised advantage estimation (GAE) over the segment. An episode cut by the
    time limit is bootstrapped with the value of its final observation; one that ended in
    failure is not.
 3. Update. ``update_epochs`` passes over the segment, minibatching by environment: each
-   environment's whole segment is replayed in the parallel form, from the stored state, in one
-   memory call (truncated backpropagation through time, as CleanRL does for its LSTM). The
+   environment's whole segment is replayed in the parallel form in one memory call, either from
+   the stored state (``replay="segment"``: truncated backpropagation through time, as CleanRL
+   does for its LSTM) or from the first step of the episode running at the segment's start
+   (``replay="episode"``: gradients reach back to the episode's first observation, as in the
+   paper's configurations for concentration and navigation). The
    loss is the clipped surrogate of Schulman et al. (2017), a value loss clipped around the
    old values, an adaptive KL penalty (as in RLlib, the paper's PPO), and an entropy bonus;
    gradients are clipped by norm.
@@ -38,14 +43,17 @@ from torch import nn
 from . import envs  # noqa: F401  (registers the environments)
 from .bench import cpu_name, git_revision
 from .gcm import GCM
+from .graph import GraphState
 from .learned import LearnedPrior
 from .priors import DensePrior, EmptyPrior, IdentityPrior, SpatialPrior, TemporalPrior
 
-__all__ = ["PPOConfig", "Agent", "Carry", "collect", "segment_advantages", "make_agent", "make_memory",
+__all__ = ["PPOConfig", "Agent", "RunningNorm", "Carry", "orthogonal_init", "replay_rows", "config_of", "LEGACY",
+           "collect", "segment_advantages", "make_agent", "make_memory",
            "make_prior", "make_envs", "train", "load_agent", "play_episode",
            "MEMORY_MODELS", "PRIORS"]
 
 MEMORY_MODELS = ("mlp", "lstm", "gru", "gtrxl", "dnc", "gcm", "gcml")
+REPLAYS = ("segment", "episode")
 
 #: "return_100" is the mean return of the last 100 finished episodes, RLlib's smoothing of the
 #: training reward that the paper plots; "mean_return" is that of the iteration's episodes only.
@@ -93,14 +101,25 @@ class PPOConfig:
     """minibatches per pass, split by environment"""
     learning_rate: float = 1e-3
     """Adam step size"""
-    anneal_lr: bool = False
+    anneal_lr: bool = True
     """decay the step size linearly to 0 over the run (else constant)"""
     gamma: float = 0.98
     """discount"""
+    obs_norm: bool = True
+    """normalise observations by a running mean and variance, clipped to +-10 (the parts the
+    priors read, card values and positions, keep their units)"""
+    reward_norm: bool = True
+    """divide rewards by a running standard deviation of the discounted return"""
     reward_scale: float = 1.0
-    """rewards are multiplied by this for learning (returns are reported unscaled)"""
+    """rewards are multiplied by this for learning, after reward_norm (returns are reported unscaled)"""
     gae_lambda: float = 0.8
     """GAE lambda"""
+    replay: str = "segment"
+    """what an update backpropagates through: "segment" (from the stored state at its start) or
+    "episode" (from the first step of each episode running in the segment)"""
+    ortho_init: bool = True
+    """CleanRL's orthogonal initialisation (hidden layers gain sqrt 2, LSTM/GRU gain 1, policy
+    head 0.01, value head 1, biases 0); else torch's defaults"""
     clip_coef: float = 0.3
     """PPO clipping of the probability ratio"""
     vf_clip: float = 10.0
@@ -110,9 +129,11 @@ class PPOConfig:
     ent_coef: float = 0.0
     """weight of the entropy bonus"""
     kl_coef: float = 0.2
-    """initial coefficient of the KL penalty"""
+    """initial coefficient of the KL penalty (0: no penalty)"""
     kl_target: float = 0.01
     """the KL coefficient adapts towards this KL per update (x1.5 above 2x, x0.5 below 0.5x)"""
+    kl_coef_bounds: tuple[float, float] = (1e-3, 1.0)
+    """the adaptive KL coefficient stays within these bounds"""
     max_grad_norm: float = 0.5
     """gradient clipping by global norm"""
     threads: int = 1
@@ -173,21 +194,85 @@ def make_memory(config: PPOConfig, obs_size: int, layout: dict[str, slice] | Non
     return models[config.memory](obs_size, h)
 
 
-class Agent(nn.Module):
-    """A memory model followed by a policy head and a value head, both linear."""
+class RunningNorm(nn.Module):
+    """A running mean and variance of a stream of vectors, and the normalisation by them.
 
-    def __init__(self, memory: nn.Module, num_actions: int):
+    ``update(x)`` folds a batch (..., F) into the statistics (Chan et al.'s parallel form of
+    Welford's update, in float64); ``norm(x)`` is (x - mean) / sqrt(var + 1e-8), clipped to
+    +-``clip``, except the features where ``keep`` is True, which pass through unchanged. The
+    statistics are buffers: they are saved with the module's ``state_dict``.
+    """
+
+    def __init__(self, size: int, keep: torch.Tensor | None = None, clip: float = 10.0):
+        super().__init__()
+        self.clip = clip
+        self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(size, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))  # as gymnasium's RunningMeanStd
+        self.register_buffer("keep", torch.zeros(size, dtype=torch.bool) if keep is None else keep.clone())
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        x = x.reshape(-1, self.mean.shape[0]).double()  # (n, F)
+        n, mean, var = x.shape[0], x.mean(0), x.var(0, unbiased=False)
+        delta, total = mean - self.mean, self.count + n
+        self.mean += delta * n / total
+        self.var.copy_((self.var * self.count + var * n + delta ** 2 * self.count * n / total) / total)
+        self.count.copy_(total)
+
+    def norm(self, x: torch.Tensor) -> torch.Tensor:
+        scaled = ((x.double() - self.mean) / torch.sqrt(self.var + 1e-8)).clamp(-self.clip, self.clip)
+        return torch.where(self.keep, x.double(), scaled).to(x.dtype)
+
+
+class Agent(nn.Module):
+    """A memory model followed by a policy head and a value head, both linear, and the running
+    statistics that normalise its observations (``obs_norm``) and its rewards (``return_norm``,
+    of the discounted return; the value head predicts returns in those normalised units)."""
+
+    def __init__(self, memory: nn.Module, num_actions: int, obs_norm: RunningNorm | None = None,
+                 return_norm: RunningNorm | None = None):
         super().__init__()
         self.memory = memory
         self.policy = nn.Linear(memory.hidden_size, num_actions)
         self.value = nn.Linear(memory.hidden_size, 1)
         nn.init.orthogonal_(self.policy.weight, 0.01)  # a near-uniform first policy
         nn.init.zeros_(self.policy.bias)
+        self.obs_norm, self.return_norm = obs_norm, return_norm
+
+    def normalize(self, obs: torch.Tensor) -> torch.Tensor:
+        """The memory's input for raw observations ``obs`` (..., F): normalised if the agent
+        normalises, else ``obs`` itself."""
+        return obs if self.obs_norm is None else self.obs_norm.norm(obs)
 
     def forward(self, obs, state=None, start=None):
-        """obs (B, T, F) -> logits (B, T, A), values (B, T), state."""
-        y, state = self.memory(obs, state, start)
+        """Raw observations (B, T, F) -> logits (B, T, A), values (B, T), state."""
+        return self.heads(self.normalize(obs), state, start)
+
+    def heads(self, inputs, state=None, start=None):
+        """The same on inputs already normalised (what rollouts store and replays read)."""
+        y, state = self.memory(inputs, state, start)
         return self.policy(y), self.value(y).squeeze(-1), state
+
+
+def orthogonal_init(agent: Agent) -> Agent:
+    """CleanRL's initialisation: every linear layer of the memory orthogonal with gain sqrt 2,
+    LSTM and GRU weights orthogonal with gain 1, the policy head 0.01, the value head 1; biases
+    0. Layers that define their own initialisation (GRU gates' biases, LayerNorms) keep theirs
+    except linear biases."""
+    for module in agent.memory.modules():
+        if isinstance(module, nn.Linear):
+            nn.init.orthogonal_(module.weight, math.sqrt(2))
+            if module.bias is not None:
+                nn.init.zeros_(module.bias)
+        elif isinstance(module, (nn.LSTM, nn.GRU)):
+            for name, param in module.named_parameters():
+                (nn.init.orthogonal_(param, 1.0) if "weight" in name else nn.init.zeros_(param))
+    nn.init.orthogonal_(agent.policy.weight, 0.01)
+    nn.init.orthogonal_(agent.value.weight, 1.0)
+    nn.init.zeros_(agent.policy.bias)
+    nn.init.zeros_(agent.value.bias)
+    return agent
 
 
 def gae(rewards, values, next_values, dones, gamma, lam):
@@ -203,12 +288,29 @@ def gae(rewards, values, next_values, dones, gamma, lam):
     return adv
 
 
+#: The observation parts that the priors read in their own units (card values, positions):
+#: observation normalisation leaves them as they are, for every model alike.
+RAW_PARTS = ("pointer_value", "flipped_value", "position")
+
+
 def make_agent(config: PPOConfig, env) -> "Agent":
     """The agent of ``config`` for one environment: its observation size, its actions, and the
-    named parts of its observation (``env.unwrapped.layout``, read by the identity and spatial priors)."""
+    named parts of its observation (``env.unwrapped.layout``, read by the identity and spatial
+    priors, and left unnormalised)."""
     layout = getattr(env.unwrapped, "layout", None)
-    memory = make_memory(config, int(np.prod(env.observation_space.shape)), layout)
-    return Agent(memory, int(env.action_space.n))
+    size = int(np.prod(env.observation_space.shape))
+    memory = make_memory(config, size, layout)
+    obs_norm = return_norm = None
+    if config.obs_norm:
+        keep = torch.zeros(size, dtype=torch.bool)
+        for name in RAW_PARTS:
+            if layout and name in layout:
+                keep[layout[name]] = True
+        obs_norm = RunningNorm(size, keep)
+    if config.reward_norm:
+        return_norm = RunningNorm(1)
+    agent = Agent(memory, int(env.action_space.n), obs_norm, return_norm)
+    return orthogonal_init(agent) if config.ortho_init else agent
 
 
 def segment_advantages(b: dict, gamma: float, lam: float) -> tuple[torch.Tensor, torch.Tensor]:
@@ -233,11 +335,13 @@ def make_envs(config: PPOConfig) -> gymnasium.vector.SyncVectorEnv:
 class Carry:
     """What the rollout carries from one segment to the next."""
 
-    obs: torch.Tensor  # (N, F) the current observation of each environment
+    obs: torch.Tensor  # (N, F) the current observation of each environment (raw)
     start: torch.Tensor  # (N,) bool: it is the first observation of an episode
     state: object  # the memory state before obs
     episode_return: np.ndarray  # (N,) return so far of each running episode
     episode_length: np.ndarray  # (N,)
+    history: list = field(default_factory=list)  # per env, the memory's inputs (F,) of its episode before obs
+    discounted: torch.Tensor | None = None  # (N,) discounted return so far, for reward normalisation
 
     @classmethod
     def begin(cls, agent: "Agent", vec, seed: int) -> "Carry":
@@ -245,23 +349,37 @@ class Carry:
         obs, _ = vec.reset(seed=seed)
         N = obs.shape[0]
         return cls(torch.as_tensor(obs, dtype=torch.float32), torch.ones(N, dtype=torch.bool),
-                   agent.memory.initial_state(N), np.zeros(N), np.zeros(N, dtype=int))
+                   agent.memory.initial_state(N), np.zeros(N), np.zeros(N, dtype=int), [[] for _ in range(N)],
+                   torch.zeros(N, dtype=torch.float64))
 
 
-def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Generator, reward_scale: float = 1.0):
+def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Generator, reward_scale: float = 1.0,
+            gamma: float = 0.99, learn: bool = True):
     """Step all environments ``num_steps`` times, calling the memory one step at a time.
 
-    Returns the segment as a dict of (T, N, ...) tensors (and "state0", the memory state at
-    its start), the carry for the next segment, and the (return, length) of finished episodes.
+    Returns the segment as a dict of (T, N, ...) tensors, the carry for the next segment, and
+    the (return, length) of finished episodes. The dict holds "obs" (raw) and "input" (what the
+    memory read: normalised by the agent's statistics as they were at that step), "state0"
+    (the memory state at the segment's start) and "prefix" (per environment, the inputs (L, F)
+    of its episode before the segment, for whole-episode replay). With ``learn`` the agent's
+    running statistics are updated (observations before they are read; the discounted return,
+    with ``gamma``, before a reward is scaled by it).
     """
-    buf = {k: [] for k in ("obs", "start", "action", "logp", "logits", "value", "reward", "done", "next_value")}
+    keys = ("obs", "input", "start", "action", "logp", "logits", "value", "reward", "done", "next_value")
+    buf = {k: [] for k in keys}
     state0, state, obs, start = carry.state.detach(), carry.state, carry.obs, carry.start
     ep_return, ep_length = carry.episode_return.copy(), carry.episode_length.copy()
     N = obs.shape[0]
+    history = [list(h) for h in carry.history] if carry.history else [[] for _ in range(N)]
+    prefix = [torch.stack(h) if h else torch.zeros(0, obs.shape[1]) for h in history]
+    discounted = carry.discounted.clone() if carry.discounted is not None else torch.zeros(N, dtype=torch.float64)
     finished = []
     with torch.inference_mode():
         for _ in range(num_steps):
-            logits, value, state = agent(obs[:, None], state, start[:, None])  # (N, 1, A), (N, 1)
+            if learn and agent.obs_norm is not None:
+                agent.obs_norm.update(obs)
+            x = agent.normalize(obs)  # (N, F)
+            logits, value, state = agent.heads(x[:, None], state, start[:, None])  # (N, 1, A), (N, 1)
             logits, value = logits[:, 0], value[:, 0]
             action = torch.multinomial(torch.softmax(logits, -1), 1, generator=sampler)[:, 0]  # (N,)
             logp = torch.log_softmax(logits, -1).gather(1, action[:, None])[:, 0]
@@ -272,36 +390,96 @@ def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Gene
             next_value = torch.zeros(N)
             cut = np.nonzero(truncated & ~terminated)[0]
             if len(cut):
-                final = torch.as_tensor(np.stack(info["final_obs"][cut]), dtype=torch.float32)
+                final = agent.normalize(torch.as_tensor(np.stack(info["final_obs"][cut]), dtype=torch.float32))
                 rows = torch.as_tensor(cut)
-                _, v_final, _ = agent(final[:, None], state[rows], torch.zeros(len(cut), 1, dtype=torch.bool))
+                _, v_final, _ = agent.heads(final[:, None], state[rows], torch.zeros(len(cut), 1, dtype=torch.bool))
                 next_value[rows] = v_final[:, 0]
-            for key, val in (("obs", obs), ("start", start), ("action", action), ("logp", logp),
-                             ("logits", logits), ("value", value),
-                             ("reward", torch.as_tensor(reward * reward_scale, dtype=torch.float32)),
+            r = torch.as_tensor(reward, dtype=torch.float64)
+            if agent.return_norm is not None:
+                discounted = discounted * gamma + r
+                if learn:
+                    agent.return_norm.update(discounted[:, None])
+                r = r / torch.sqrt(agent.return_norm.var[0] + 1e-8)
+                discounted = torch.where(torch.as_tensor(done), 0.0, discounted)
+            for key, val in (("obs", obs), ("input", x), ("start", start), ("action", action), ("logp", logp),
+                             ("logits", logits), ("value", value), ("reward", (r * reward_scale).float()),
                              ("done", torch.as_tensor(done, dtype=torch.float32)), ("next_value", next_value)):
                 buf[key].append(val)
             ep_return += reward
             ep_length += 1
+            for i in range(N):  # the episode's inputs so far, for whole-episode replay
+                if done[i]:
+                    history[i] = []
+                else:
+                    history[i].append(x[i])
             for i in np.nonzero(done)[0]:
                 finished.append((float(ep_return[i]), int(ep_length[i])))
                 ep_return[i], ep_length[i] = 0.0, 0
             obs = torch.as_tensor(obs_np, dtype=torch.float32)
             start = torch.as_tensor(done)  # SAME_STEP autoreset: obs is already the new episode's
-        _, last_value, _ = agent(obs[:, None], state, start[:, None])  # V of the next observation
+        # V of the next observation (its statistics are folded in when it is stepped on).
+        _, last_value, _ = agent.heads(agent.normalize(obs)[:, None], state, start[:, None])
     batch = {k: torch.stack(v) for k, v in buf.items()}  # each (T, N, ...)
     batch["last_value"] = last_value[:, 0]  # (N,)
     batch["state0"] = state0
-    return batch, Carry(obs, start, state, ep_return, ep_length), finished
+    batch["prefix"] = prefix
+    return batch, Carry(obs, start, state, ep_return, ep_length, history, discounted), finished
+
+
+def replay_rows(memory: nn.Module, b: dict, replay: str) -> tuple[torch.Tensor, torch.Tensor, object, torch.Tensor]:
+    """What an update replays for each environment of the segment ``b`` (from :func:`collect`):
+    inputs (N, L, F), start flags (N, L), the memory state to replay from, and the columns
+    (N, T) of the segment's steps within the L replayed ones.
+
+    ``"segment"``: the segment itself, from the state stored at its start (L = T).
+    ``"episode"``: the steps of the episode running at the segment's start that came before it
+    (the "prefix"), then the segment, from an empty memory; rows are padded at the end to the
+    longest, and a causal memory's outputs at the real steps do not see the padding.
+    """
+    x, start = b["input"].transpose(0, 1), b["start"].transpose(0, 1)  # (N, T, F), (N, T)
+    N, T, F = x.shape
+    if replay == "segment":
+        return x, start, b["state0"], torch.arange(T).expand(N, T)
+    if replay != "episode":
+        raise ValueError(f"unknown replay {replay!r}; choose one of {REPLAYS}")
+    lengths = torch.tensor([p.shape[0] for p in b["prefix"]])  # (N,)
+    L = int(lengths.max()) + T
+    rows, flags = torch.zeros(N, L, F), torch.zeros(N, L, dtype=torch.bool)
+    for n, p in enumerate(b["prefix"]):
+        k = p.shape[0]
+        rows[n, :k], rows[n, k:k + T] = p, x[n]
+        flags[n, k:k + T] = start[n]
+        flags[n, 0] = True
+    columns = lengths[:, None] + torch.arange(T)  # (N, T)
+    return rows, flags, episode_start_state(memory, b["state0"], start[:, 0]), columns
+
+
+def episode_start_state(memory: nn.Module, state0, first_start: torch.Tensor):
+    """An empty memory from which to replay each row's current episode from its first step.
+
+    For GCM it keeps each row's noise seed and names the episode the replay begins, so the
+    learned prior draws the edges the rollout drew: the episode the stored state holds, or the
+    next one where the segment begins with a start on a row that held an episode."""
+    if isinstance(state0, GraphState):
+        begun = (first_start & (state0.length > 0)).long()
+        z = tuple(t[:, :0] for t in state0.z)
+        return GraphState(z, torch.zeros_like(state0.length), state0.seed.clone(), state0.episode + begun)
+    return memory.initial_state(state0.batch_size)
 
 
 def train(config: PPOConfig, out: str | Path | None = None, revision: str | None = None) -> dict:
     """Train an agent; returns (and writes to ``out`` as JSON) the config, the git revision, the
     torch version, the processor (see ``bench.cpu_name``) and one row of metrics per iteration.
-    The trained agent is in ``result["agent"]``; with ``out``, its weights are also written
-    beside the JSON (same name, ``.pt``; see :func:`load_agent`).
-    ``revision``: that of the code running, if the caller read it when the code was loaded."""
+    The trained agent is in ``result["agent"]``; with ``out``, its weights (and its running
+    normalisation statistics) are also written beside the JSON (same name, ``.pt``; see
+    :func:`load_agent`). ``revision``: that of the code running, if the caller read it when
+    the code was loaded."""
     revision = revision or git_revision()  # of the code that runs, taken before it does
+    if config.replay not in REPLAYS:
+        raise ValueError(f"unknown replay {config.replay!r}; choose one of {REPLAYS}")
+    lo, hi = config.kl_coef_bounds
+    if not 0 <= lo <= hi:
+        raise ValueError(f"kl_coef_bounds must be (low, high) with 0 <= low <= high; got {config.kl_coef_bounds}")
     torch.set_num_threads(config.threads)
     vec = make_envs(config)
     torch.manual_seed(config.seed)  # after the environments, whatever they load, so the agent's init is the seed's
@@ -321,14 +499,16 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
         if config.anneal_lr:
             optimizer.param_groups[0]["lr"] = config.learning_rate * (1 - iteration / iterations)
         # 1. Rollout: one memory step per environment step.
-        b, carry, finished = collect(agent, vec, carry, T, sampler, config.reward_scale)
+        b, carry, finished = collect(agent, vec, carry, T, sampler, config.reward_scale, config.gamma)
         steps += N * T
 
         # 2. Advantages.
         advantages, returns = segment_advantages(b, config.gamma, config.gae_lambda)
 
-        # 3. Update: replay each environment's segment from the stored state, in parallel.
-        seq = {k: b[k].transpose(0, 1) for k in ("obs", "start", "action", "logp", "logits", "value")}  # (N, T, ...)
+        # 3. Update: replay each environment's segment (from its stored state, or from its
+        # episode's first step) in parallel; the loss reads the segment's steps.
+        x, start, state, columns = replay_rows(agent.memory, b, config.replay)
+        seq = {k: b[k].transpose(0, 1) for k in ("action", "logp", "logits", "value")}  # (N, T, ...)
         adv, ret = advantages.T, returns.T  # (N, T)
         envs_per_batch = N // config.num_minibatches
         stats = []
@@ -336,13 +516,17 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
             order = torch.randperm(N, generator=sampler)
             for first in range(0, N, envs_per_batch):
                 idx = order[first:first + envs_per_batch]
-                logits, value, _ = agent(seq["obs"][idx], b["state0"][idx], seq["start"][idx])  # (n, T, A), (n, T)
+                width = int(columns[idx].max()) + 1  # the replayed columns this minibatch needs
+                logits, value, _ = agent.heads(x[idx, :width], state[idx], start[idx, :width])  # (n, L, A), (n, L)
+                col = columns[idx]  # (n, T)
+                logits = logits.gather(1, col[..., None].expand(-1, -1, logits.shape[-1]))  # (n, T, A)
+                value = value.gather(1, col)  # (n, T)
                 stats.append(_ppo_loss(agent, optimizer, config, kl_coef, logits, value, idx, seq, adv, ret))
         kl = float(np.mean([s["kl"] for s in stats[-config.num_minibatches:]]))
-        if kl > 2.0 * config.kl_target:  # RLlib's adaptive KL coefficient
-            kl_coef *= 1.5
+        if kl > 2.0 * config.kl_target:  # RLlib's adaptive KL coefficient, kept within bounds
+            kl_coef = min(max(kl_coef * 1.5, lo), hi)
         elif kl < 0.5 * config.kl_target:
-            kl_coef *= 0.5
+            kl_coef = min(max(kl_coef * 0.5, lo), hi)
 
         recent = (recent + [r for r, _ in finished])[-SMOOTHING_EPISODES:]
         row = {"iteration": iteration, "env_steps": steps, "episodes": len(finished),
@@ -369,15 +553,28 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
     return result
 
 
+#: What the harness did before these options existed: a results file without a field ran so.
+LEGACY = {"obs_norm": False, "reward_norm": False, "ortho_init": False, "replay": "segment",
+          "anneal_lr": False, "kl_coef_bounds": (0.0, math.inf)}
+
+
+def config_of(result: dict) -> PPOConfig:
+    """The PPOConfig of a results file (fields it predates take their LEGACY values)."""
+    c = {**LEGACY, **result["config"]}
+    tuples = ("gcm_offsets", "identity_keys", "kl_coef_bounds")
+    return PPOConfig(**{k: tuple(v) if k in tuples else v for k, v in c.items()})
+
+
 def load_agent(path: str | Path) -> tuple[Agent, dict]:
-    """The trained agent of a results file (its JSON, with the weights beside it), and the result."""
+    """The trained agent of a results file (its JSON, with the weights beside it), and the result.
+    The agent carries the normalisation statistics it was trained with: call it on raw
+    observations (``agent(obs)``), or feed ``agent.normalize(obs)`` to ``agent.memory``."""
     path = Path(path)
     result = json.loads(path.with_suffix(".json").read_text())
     weights = path.with_suffix(".pt")
     if not weights.exists():
         raise FileNotFoundError(f"no weights at {weights}: the run that wrote {path.name} did not save them")
-    config = PPOConfig(**{**result["config"], "gcm_offsets": tuple(result["config"]["gcm_offsets"]),
-                          "identity_keys": tuple(result["config"]["identity_keys"])})
+    config = config_of(result)
     env = gymnasium.make(config.env_id, **config.env_kwargs)
     agent = make_agent(config, env)
     agent.load_state_dict(torch.load(weights, weights_only=True))
@@ -389,10 +586,12 @@ def load_agent(path: str | Path) -> tuple[Agent, dict]:
 def play_episode(agent: Agent, env, seed: int = 0, greedy: bool = False) -> dict:
     """Play one episode with a trained agent, one step at a time, and record what it saw.
 
-    Returns "obs" (T, F), "actions" (T,), "rewards" (T,), "infos" (the env's info after each
-    step, the first from reset), and, for a GCM memory, "adjacency" (T, T): entry [t, i] = 1
-    when o_i was a neighbour of o_t, read from ``GCM.edges`` at each step before the memory
-    took it, so exactly the edges the agent used (the learned prior's draws included).
+    Returns "obs" (T, F) as the environment gave them, "inputs" (T, F) as the memory read them
+    (normalised by the agent's statistics, which playing does not change), "actions" (T,),
+    "rewards" (T,), "infos" (the env's info after each step, the first from reset), and, for a
+    GCM memory, "adjacency" (T, T): entry [t, i] = 1 when o_i was a neighbour of o_t, read
+    from ``GCM.edges`` at each step before the memory took it, so exactly the edges the agent
+    used (the learned prior's draws included).
     ``greedy`` picks the most likely action; otherwise actions are sampled (as in training).
     ``seed`` seeds the environment, the sampling and GCM's noise seed: the same seed, the same
     episode."""
@@ -400,25 +599,27 @@ def play_episode(agent: Agent, env, seed: int = 0, greedy: bool = False) -> dict
     obs, info = env.reset(seed=seed)
     is_gcm = isinstance(agent.memory, GCM)
     state = agent.memory.initial_state(1, generator=sampler) if is_gcm else None
-    rec = {"obs": [], "actions": [], "rewards": [], "infos": [info], "edges": []}
+    rec = {"obs": [], "inputs": [], "actions": [], "rewards": [], "infos": [info], "edges": []}
     done = False
     while not done:
-        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))[None, None]  # (1, 1, F)
+        raw = torch.as_tensor(np.asarray(obs, dtype=np.float32))[None, None]  # (1, 1, F)
+        x = agent.normalize(raw)
         if is_gcm:
             e = agent.memory.edges(x, state)
             rec["edges"] += list(zip(e.query.tolist(), e.key.tolist()))
-        logits, _, state = agent(x, state)
+        logits, _, state = agent.heads(x, state)
         probs = torch.softmax(logits[0, 0], -1)
         action = int(probs.argmax()) if greedy else int(torch.multinomial(probs, 1, generator=sampler))
-        rec["obs"].append(np.asarray(obs, dtype=np.float32))
+        rec["obs"].append(raw[0, 0].numpy())
+        rec["inputs"].append(x[0, 0].numpy())
         obs, reward, terminated, truncated, info = env.step(action)
         rec["actions"].append(action)
         rec["rewards"].append(float(reward))
         rec["infos"].append(info)
         done = terminated or truncated
     T = len(rec["actions"])
-    out = {"obs": np.stack(rec["obs"]), "actions": np.array(rec["actions"]), "rewards": np.array(rec["rewards"]),
-           "infos": rec["infos"]}
+    out = {"obs": np.stack(rec["obs"]), "inputs": np.stack(rec["inputs"]), "actions": np.array(rec["actions"]),
+           "rewards": np.array(rec["rewards"]), "infos": rec["infos"]}
     if is_gcm:
         adjacency = np.zeros((T, T))
         for t, i in rec.pop("edges"):

@@ -43,3 +43,30 @@ def test_steps_to_reach_and_band():
     assert ex.steps_to_reach({"metrics": rows[:2]}) == math.inf
     steps, mean, low, high = ex.confidence_band([{"metrics": rows[1:]}, {"metrics": rows[1:]}])
     assert list(steps) == [20, 30, 40] and mean[1] == 195.0 and low[1] == high[1] == 195.0
+
+
+def test_seeds_beyond_the_scales_and_stability(monkeypatch):
+    seen = []
+    monkeypatch.setattr(ex, "run_all", lambda configs, folder, workers, skip_existing: seen.extend(configs))
+    monkeypatch.setenv("GCMLITE_SCALE", "book")
+    ex.main(["cartpole", "--only", "gcm,lstm", "--seeds", "3,4,5"])
+    assert sorted((c.memory, c.seed) for c in seen) == [(m, s) for m in ("gcm", "lstm") for s in (3, 4, 5)]
+    rows = [{"env_steps": s, "return_100": r} for s, r in enumerate([100.0, 196.0, 189.0, 195.0, 191.0])]
+    assert ex.stability({"metrics": rows}) == 0.75
+    assert math.isnan(ex.stability({"metrics": rows[:1]}))
+
+
+def test_the_paper_scale_trains_with_the_papers_settings():
+    """GCMLITE_SCALE=paper takes the paper's appendix table value for value (batch 4000 and
+    its minibatches as environments), not only its budget; the other scales keep gcmlite's."""
+    cart = ex.cartpole_runs("paper")[0]
+    assert (cart.learning_rate, cart.gamma, cart.gae_lambda, cart.vf_coef, cart.update_epochs) == (5e-5, 0.99, 1.0, 1e-5, 30)
+    assert cart.num_envs * cart.num_steps == 4000 and cart.replay == "segment" and not cart.obs_norm
+    conc = ex.concentration_runs("paper")[0]
+    assert (conc.learning_rate, conc.vf_coef, conc.num_minibatches, conc.replay) == (3e-4, 1.0, 1, "episode")
+    assert conc.num_envs * conc.num_steps == 4000
+    nav = ex.navigation_runs("paper")[0]
+    assert (nav.learning_rate, nav.ent_coef, nav.max_grad_norm, nav.num_envs * nav.num_steps) == (0.005, 0.001, 40.0, 1024)
+    book = ex.cartpole_runs("book")[0]
+    assert book.learning_rate == ex.PPOConfig().learning_rate and book.obs_norm
+    assert {c.replay for c in ex.concentration_runs("book") + ex.navigation_runs("quick")} == {"episode"}

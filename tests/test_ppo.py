@@ -157,3 +157,170 @@ def test_play_episode_records_the_edges_the_agent_used(memory):
         assert np.array_equal(parallel, ep["adjacency"])
     again = play_episode(agent, env, seed=5)
     assert np.array_equal(again["actions"], ep["actions"]) and np.array_equal(again["adjacency"], ep["adjacency"])
+
+
+# -- the harness: normalisation, whole-episode replay, initialisation, bounded KL ----------------
+
+@pytest.mark.parametrize("memory", MEMORY_MODELS)
+def test_whole_episode_replay_recomputes_the_rollout_log_probabilities(memory):
+    """Replaying from each episode's first step (its earlier steps from past segments, then the
+    segment) gives ratio 1 too, with observation and reward normalisation running."""
+    config = PPOConfig(memory=memory, learning_rate=0.0, seed=1, replay="episode", obs_norm=True, reward_norm=True,
+                       **{**SMALL, "total_steps": 5 * 4 * 24})
+    result = train(config)
+    errors = [row["first_ratio_error"] for row in result["metrics"]]
+    assert max(errors) < 1e-5, errors
+
+
+def _two_segments(memory, T=24, seed=0):
+    from gcmlite.ppo import Carry, collect, make_agent, make_envs
+
+    config = PPOConfig(memory=memory, num_envs=3, hidden_size=8, seed=seed, progress=False)
+    vec = make_envs(config)
+    torch.manual_seed(seed)
+    agent = make_agent(config, vec.envs[0])
+    sampler = torch.Generator().manual_seed(seed)
+    _, carry, _ = collect(agent, vec, Carry.begin(agent, vec, seed), T, sampler)
+    b, _, _ = collect(agent, vec, carry, T, sampler)
+    return agent, b
+
+
+@pytest.mark.parametrize("memory", ["gcm", "gcml", "lstm", "gtrxl"])
+def test_episode_replay_reads_the_whole_episode_and_matches_the_segment_replay(memory):
+    from gcmlite.ppo import replay_rows
+
+    agent, b = _two_segments(memory)
+    start = b["start"].T  # (N, T)
+    x_s, st_s, state_s, col_s = replay_rows(agent.memory, b, "segment")
+    x_e, st_e, state_e, col_e = replay_rows(agent.memory, b, "episode")
+    for n, p in enumerate(b["prefix"]):
+        # the prefix is the episode's steps before the segment: as long as its stored memory
+        if memory.startswith("gcm"):
+            assert p.shape[0] == int(b["state0"].length[n]) or bool(start[n, 0])
+        assert torch.equal(x_e[n, col_e[n]], x_s[n]) and torch.equal(st_e[n, col_e[n]], st_s[n])
+    assert sum(p.shape[0] for p in b["prefix"]) > 0  # some episodes did cross the segment boundary
+    logits_s, _, _ = agent.heads(x_s, state_s, st_s)
+    x_e = x_e.clone().requires_grad_(True)
+    logits_e, _, _ = agent.heads(x_e, state_e, st_e)
+    at = logits_e.gather(1, col_e[..., None].expand(-1, -1, logits_e.shape[-1]))
+    torch.testing.assert_close(at, logits_s, atol=1e-5, rtol=1e-5)
+    # gradients of the segment's outputs reach the episode's earlier steps
+    at.sum().backward()
+    n = max(range(len(b["prefix"])), key=lambda k: b["prefix"][k].shape[0])
+    assert x_e.grad[n, :b["prefix"][n].shape[0]].abs().sum() > 0
+
+
+def test_running_norm_tracks_the_stream_and_keeps_raw_parts():
+    from gcmlite.ppo import RunningNorm
+
+    rng = np.random.default_rng(0)
+    chunks = [torch.as_tensor(rng.normal([3.0, -1.0, 0.5], [0.1, 2.0, 1.0], size=(n, 3)), dtype=torch.float32)
+              for n in (1, 7, 30, 2)]
+    norm = RunningNorm(3, keep=torch.tensor([False, False, True]))
+    for c in chunks:
+        norm.update(c)
+    allx = torch.cat(chunks).double()
+    # the statistics start from a prior of weight 1e-4 at mean 0, variance 1 (as gymnasium's)
+    torch.testing.assert_close(norm.mean, allx.sum(0) / (len(allx) + 1e-4), atol=1e-9, rtol=0)
+    torch.testing.assert_close(norm.var, allx.var(0, unbiased=False), atol=1e-4, rtol=1e-4)
+    y = norm.norm(allx.float())
+    assert torch.equal(y[:, 2], allx[:, 2].float())  # kept raw
+    torch.testing.assert_close(y[:, :2].double().mean(0), torch.zeros(2, dtype=torch.float64), atol=1e-3, rtol=0)
+    assert norm.norm(torch.full((1, 3), 1e6)).abs()[0, :2].max() == norm.clip  # clipped
+
+
+def test_observation_statistics_travel_with_the_agent(tmp_path):
+    from gcmlite.ppo import load_agent, play_episode
+
+    result = train(PPOConfig(memory="gcm", seed=0, **SMALL), out=tmp_path / "run.json")
+    trained = result["agent"]
+    assert trained.obs_norm is not None and float(trained.obs_norm.count) > SMALL["total_steps"] / 2
+    agent, _ = load_agent(tmp_path / "run.json")
+    for name in ("mean", "var", "count"):
+        assert torch.equal(getattr(agent.obs_norm, name), getattr(trained.obs_norm, name))
+    ep = play_episode(agent, gymnasium.make(envs.STATELESS_CARTPOLE), seed=3)
+    expected = agent.normalize(torch.as_tensor(ep["obs"]))
+    assert torch.equal(torch.as_tensor(ep["inputs"]), expected) and not torch.equal(expected, torch.as_tensor(ep["obs"]))
+    assert float(agent.obs_norm.count) == float(trained.obs_norm.count)  # playing does not update them
+
+
+def test_priors_read_raw_parts_of_the_observation():
+    """Observation normalisation leaves the parts the priors compare (card values) unchanged,
+    so the identity prior links the same vertices with and without it."""
+    from gcmlite.concentration import obs_layout
+    from gcmlite.ppo import make_agent
+
+    config = PPOConfig(env_id="gcmlite/Concentration-v0", env_kwargs={"num_cards": 4}, memory="gcm",
+                       gcm_prior="temporal+identity")
+    env = gymnasium.make(config.env_id, **config.env_kwargs)
+    agent = make_agent(config, env)
+    layout = obs_layout(4)
+    keep = agent.obs_norm.keep
+    for name in ("pointer_value", "flipped_value"):
+        assert keep[layout[name]].all()
+    assert not keep[layout["action"]].any()
+
+
+def test_legacy_results_load_with_the_harness_they_ran_with():
+    from gcmlite.experiments import DATA
+    from gcmlite.ppo import LEGACY, config_of, load_agent
+
+    path = DATA / "concentration" / "n8" / "gcml_seed0.json"
+    result = json.loads(path.read_text())
+    assert "obs_norm" not in result["config"]
+    config = config_of(result)
+    assert {k: getattr(config, k) for k in LEGACY} == LEGACY
+    agent, _ = load_agent(path)
+    assert agent.obs_norm is None and agent.return_norm is None
+
+
+def test_orthogonal_init():
+    from gcmlite.ppo import make_agent
+
+    env = gymnasium.make(envs.STATELESS_CARTPOLE)
+    for memory in ("gcm", "lstm"):
+        torch.manual_seed(0)
+        agent = make_agent(PPOConfig(memory=memory, hidden_size=8), env)
+        w = agent.value.weight  # (1, 8): orthogonal rows of gain 1
+        torch.testing.assert_close(w @ w.T, torch.eye(1))
+        assert agent.value.bias.item() == 0
+        hidden = [m for m in agent.memory.modules() if isinstance(m, torch.nn.Linear)]
+        for m in hidden:
+            a, b = m.weight.shape
+            gram = m.weight @ m.weight.T if a <= b else m.weight.T @ m.weight
+            torch.testing.assert_close(gram, 2 * torch.eye(min(a, b)), atol=1e-5, rtol=1e-5)
+        if memory == "lstm":
+            lstm = next(m for m in agent.memory.modules() if isinstance(m, torch.nn.LSTM))
+            assert all(p.abs().sum() == 0 for n, p in lstm.named_parameters() if "bias" in n)
+
+
+def test_kl_coefficient_stays_within_its_bounds():
+    rows = train(PPOConfig(memory="mlp", seed=0, kl_coef=0.2, kl_coef_bounds=(0.05, 0.3), **SMALL))["metrics"]
+    assert all(0.05 <= r["kl_coef"] <= 0.3 for r in rows)
+    with pytest.raises(ValueError, match="kl_coef_bounds"):
+        train(PPOConfig(memory="mlp", kl_coef_bounds=(1.0, 0.1), **SMALL))
+    with pytest.raises(ValueError, match="unknown replay 'bptt'"):
+        train(PPOConfig(memory="mlp", replay="bptt", **SMALL))
+
+
+def test_episode_start_state_reproduces_the_learned_priors_draws():
+    """Whole-episode replay starts from an empty memory that names the same episode as the
+    rollout's: the learned prior then draws the same edges, whether the segment begins inside
+    an episode or with a new one on a row that held the previous one."""
+    from gcmlite import GCM
+    from gcmlite.learned import LearnedPrior
+    from gcmlite.ppo import episode_start_state
+
+    torch.manual_seed(0)
+    gcm = GCM(3, 8, LearnedPrior(8, k=2))
+    first, second = torch.randn(2, 6, 3), torch.randn(2, 5, 3)
+    state0 = gcm.initial_state(2, generator=torch.Generator().manual_seed(1))
+    _, held = gcm(first, state0)  # both rows hold a 6-step episode
+    start = torch.zeros(2, 5, dtype=torch.bool)
+    start[1, 0] = True  # row 1's segment begins a new episode; row 0's continues the held one
+    y_rollout, _ = gcm(second, held, start)
+    fresh = episode_start_state(gcm, held, start[:, 0])
+    y0, _ = gcm(torch.cat([first[:1], second[:1]], 1), fresh[0], torch.eye(1, 11, dtype=torch.bool))
+    y1, _ = gcm(second[1:], fresh[1], start[1:])
+    torch.testing.assert_close(y0[:, 6:], y_rollout[:1])
+    torch.testing.assert_close(y1, y_rollout[1:])
