@@ -18,7 +18,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
-__all__ = ["StatelessCartPole", "STATELESS_CARTPOLE", "Concentration", "CONCENTRATION", "NavigationEnv", "NAVIGATION"]
+__all__ = ["StatelessCartPole", "STATELESS_CARTPOLE", "lean_policy", "DifferencePolicy", "play_scripted", "Concentration", "CONCENTRATION", "NavigationEnv", "NAVIGATION"]
 
 STATELESS_CARTPOLE = "gcmlite/StatelessCartPole-v0"
 
@@ -40,6 +40,50 @@ class StatelessCartPole(CartPoleEnv):
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
         return obs[self.OBSERVED], reward, terminated, truncated, info
+
+
+# -- the floor and the ceiling: scripted players without and with memory --------------------------
+
+def lean_policy(obs: np.ndarray) -> int:
+    """A memoryless player: push the cart towards the side the pole leans to (theta > 0: right).
+    It sees where the pole is but not where it is going."""
+    return int(obs[1] > 0)
+
+
+class DifferencePolicy:
+    """A player with two steps of perfect memory: the velocities from finite differences of the
+    last two observations, (o_t - o_{t-1}) / tau, and a linear controller on the full state,
+    push right when ``gains @ (x, x_dot, theta, theta_dot) > 0``."""
+
+    def __init__(self, tau: float = 0.02, gains=(0.05, 0.1, 1.0, 0.15)):
+        self.tau, self.gains, self.previous = tau, np.asarray(gains), None
+
+    def reset(self) -> None:
+        self.previous = None
+
+    def __call__(self, obs: np.ndarray) -> int:
+        previous = obs if self.previous is None else self.previous  # at t = 0 the cart is at rest
+        self.previous = obs
+        x_dot, theta_dot = (obs - previous) / self.tau
+        return int(self.gains @ np.array([obs[0], x_dot, obs[1], theta_dot]) > 0)
+
+
+def play_scripted(policy, episodes: int = 100, seed: int = 0, env_id: str = STATELESS_CARTPOLE) -> np.ndarray:
+    """Returns of ``episodes`` episodes of a scripted ``policy`` (obs -> action; its ``reset``
+    is called before each episode if it has one), the k-th from ``env.reset(seed=seed + k)``."""
+    env = gymnasium.make(env_id)
+    returns = []
+    for k in range(episodes):
+        if hasattr(policy, "reset"):
+            policy.reset()
+        obs, _ = env.reset(seed=seed + k)
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            total, done = total + float(reward), terminated or truncated
+        returns.append(total)
+    env.close()
+    return np.array(returns)
 
 
 if STATELESS_CARTPOLE not in gymnasium.registry:

@@ -583,7 +583,7 @@ def load_agent(path: str | Path) -> tuple[Agent, dict]:
 
 
 @torch.inference_mode()
-def play_episode(agent: Agent, env, seed: int = 0, greedy: bool = False) -> dict:
+def play_episode(agent: Agent, env, seed: int = 0, greedy: bool = False, forget: bool = False) -> dict:
     """Play one episode with a trained agent, one step at a time, and record what it saw.
 
     Returns "obs" (T, F) as the environment gave them, "inputs" (T, F) as the memory read them
@@ -594,16 +594,19 @@ def play_episode(agent: Agent, env, seed: int = 0, greedy: bool = False) -> dict
     used (the learned prior's draws included).
     ``greedy`` picks the most likely action; otherwise actions are sampled (as in training).
     ``seed`` seeds the environment, the sampling and GCM's noise seed: the same seed, the same
-    episode."""
+    episode. ``forget`` empties the memory before every step: the agent then acts on the
+    current observation alone (an ablation: what does it lose without its memory?)."""
     sampler = torch.Generator().manual_seed(seed)
     obs, info = env.reset(seed=seed)
     is_gcm = isinstance(agent.memory, GCM)
-    state = agent.memory.initial_state(1, generator=sampler) if is_gcm else None
+    state = agent.memory.initial_state(1, generator=sampler) if is_gcm else agent.memory.initial_state(1)
+    empty = state
     rec = {"obs": [], "inputs": [], "actions": [], "rewards": [], "infos": [info], "edges": []}
     done = False
     while not done:
         raw = torch.as_tensor(np.asarray(obs, dtype=np.float32))[None, None]  # (1, 1, F)
         x = agent.normalize(raw)
+        state = empty if forget else state
         if is_gcm:
             e = agent.memory.edges(x, state)
             rec["edges"] += list(zip(e.query.tolist(), e.key.tolist()))

@@ -324,3 +324,35 @@ def test_episode_start_state_reproduces_the_learned_priors_draws():
     y1, _ = gcm(second[1:], fresh[1], start[1:])
     torch.testing.assert_close(y0[:, 6:], y_rollout[:1])
     torch.testing.assert_close(y1, y_rollout[1:])
+
+
+def test_cartpole_floor_and_ceiling():
+    """Without memory a scripted player keeps the pole up for about 40 steps; with the last two
+    observations (finite-difference velocities) it keeps it up for every one of the 200."""
+    from gcmlite.envs import DifferencePolicy, lean_policy, play_scripted
+
+    floor = play_scripted(lean_policy, episodes=30)
+    ceiling = play_scripted(DifferencePolicy(), episodes=30)
+    assert 25 < floor.mean() < 60 and (ceiling == 200).all()
+    rng = np.random.default_rng(0)
+    random = play_scripted(lambda obs: int(rng.integers(2)), episodes=30)
+    assert random.mean() < floor.mean()
+
+
+def test_play_episode_can_forget():
+    """With forget=True every step starts from an empty memory: the agent's beliefs are those
+    of the current observation alone, so actions equal those of one-step calls."""
+    from gcmlite.ppo import play_episode
+
+    result = train(PPOConfig(memory="lstm", seed=0, **SMALL))
+    agent, env = result["agent"], gymnasium.make(envs.STATELESS_CARTPOLE)
+    torch.manual_seed(0)
+    torch.nn.init.orthogonal_(agent.policy.weight, 3.0)  # a policy that depends strongly on the belief
+    ep = play_episode(agent, env, seed=4, greedy=True, forget=True)
+    with torch.no_grad():
+        logits, _, _ = agent(torch.as_tensor(ep["obs"])[:, None])  # (T, 1, A): each step alone
+    assert np.array_equal(logits[:, 0].argmax(-1).numpy(), ep["actions"])
+    remembered = play_episode(agent, env, seed=4, greedy=True)
+    with torch.no_grad():
+        logits, _, _ = agent(torch.as_tensor(remembered["obs"])[:, None])
+    assert not np.array_equal(logits[:, 0].argmax(-1).numpy(), remembered["actions"])  # memory changed something
