@@ -165,19 +165,29 @@ def dense_vs_sparse(repeats: int, lengths=(50, 200, 1000, 5000)) -> dict:
     return {"rows": rows, "sparse_from": SPARSE_FROM}
 
 
-def ppo_throughput(repeats: int, steps: int = 10_240, models=("mlp", "lstm", "gru", "gtrxl", "dnc", "gcm", "gcml")) -> dict:
+def ppo_throughput(repeats: int, steps: int = 10_240, models=("mlp", "lstm", "gru", "gtrxl", "dnc", "gcm", "gcml"),
+                   harnesses=("defaults", "legacy")) -> dict:
     """Environment steps per second of the whole PPO loop on stateless CartPole, |z| = 32,
-    for each memory model; rounds interleave the models; medians over rounds."""
-    from .ppo import PPOConfig, train  # needs gymnasium: imported only for this benchmark
+    for each memory model and each harness of ``gcmlite.experiments.HARNESS_VARIANTS`` (today's
+    defaults, and the legacy harness the first book-scale runs used); rounds interleave all of
+    them; medians over rounds."""
+    from .experiments import HARNESS_VARIANTS  # needs gymnasium: imported only for this benchmark
+    from .ppo import PPOConfig, train
 
-    samples = {m: [] for m in models}
+    samples = {(h, m): [] for h in harnesses for m in models}
     for r in range(repeats):
-        for m in models:
-            rows = train(PPOConfig(memory=m, total_steps=steps, seed=r, progress=False, threads=torch.get_num_threads()))["metrics"]
+        for h, m in samples:
+            config = PPOConfig(memory=m, total_steps=steps, seed=r, progress=False, threads=torch.get_num_threads(),
+                               **HARNESS_VARIANTS[h])
+            rows = train(config)["metrics"]
             # the first iteration pays for start-up; time the rest
-            samples[m].append((rows[-1]["env_steps"] - rows[0]["env_steps"]) / (rows[-1]["seconds"] - rows[0]["seconds"]))
-    sps = {m: statistics.median(v) for m, v in samples.items()}
-    return {"steps_per_second": sps, "ratio_to_mlp": {m: v / sps["mlp"] for m, v in sps.items()}, "steps": steps}
+            samples[h, m].append((rows[-1]["env_steps"] - rows[0]["env_steps"]) / (rows[-1]["seconds"] - rows[0]["seconds"]))
+    out = {"steps": steps, "harnesses": {}}
+    for h in harnesses:
+        sps = {m: statistics.median(samples[h, m]) for m in models}
+        out["harnesses"][h] = {"steps_per_second": sps, "ratio_to_mlp": {m: v / sps["mlp"] for m, v in sps.items()}}
+    out.update(out["harnesses"][harnesses[0]])  # the defaults' numbers at the top level, as before
+    return out
 
 
 def update_cost(repeats: int, models=("gcm", "lstm"), segment: int = 32, episode: int = 200,
@@ -292,10 +302,14 @@ def _main_ppo(args) -> dict:
     result["config"] = {"hidden": HIDDEN, "threads": args.threads, "torch": torch.__version__,
                         "machine": platform.machine(), "cpu": cpu_name(), "git": git_revision()}
     print("PPO training throughput, stateless CartPole, |z| = 32 (median env steps per second)")
-    for m, sps in result["steps_per_second"].items():
-        print(f"   {m:<6} {sps:8.0f} steps/s   {result['ratio_to_mlp'][m]:5.2f} x MLP")
-    r = result["ratio_to_mlp"]
-    print(f"   GCM / MLP = {r['gcm']:.2f} (target >= 0.5); GCM / LSTM = {r['gcm'] / r['lstm']:.2f} (target > 1)")
+    harnesses = result["harnesses"]
+    print("   " + " " * 6 + "".join(f"{h:>26}" for h in harnesses))
+    for m in result["steps_per_second"]:
+        cells = "".join(f"{r['steps_per_second'][m]:12.0f} steps/s {r['ratio_to_mlp'][m]:5.2f} x" for r in harnesses.values())
+        print(f"   {m:<6}{cells}")
+    for h, r in harnesses.items():
+        q = r["ratio_to_mlp"]
+        print(f"   {h}: GCM / MLP = {q['gcm']:.2f} (target >= 0.5); GCM / LSTM = {q['gcm'] / q['lstm']:.2f} (target > 1)")
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
