@@ -35,6 +35,7 @@ import torch
 from torch import Tensor, nn
 
 from .checks import check_segment
+from .graph import NOT_A_TUPLE, row_range
 from .learned import positional_encoding
 
 __all__ = ["MLP", "LSTM", "GRU", "GTrXL", "DNC", "MemoryState", "MLPState", "LSTMState", "GRUState",
@@ -70,8 +71,11 @@ class MemoryState:
 
     def __getitem__(self, rows) -> "MemoryState":
         if isinstance(rows, int):
-            rows = slice(rows, rows + 1)
+            rows = slice(*row_range(rows, self.batch_size))
         return self.apply(lambda t: t[rows])
+
+    def __iter__(self):
+        raise TypeError(NOT_A_TUPLE.format(type(self).__name__))
 
     def detach(self) -> "MemoryState":
         return self.apply(Tensor.detach)
@@ -150,6 +154,10 @@ class DNCState(MemoryState):
     read_vectors: Tensor
     h: Tensor
     c: Tensor
+
+
+# States are meant to be stored: torch.load's default (weights_only=True) may rebuild them.
+torch.serialization.add_safe_globals([MLPState, LSTMState, GRUState, GTrXLState, DNCState])
 
 
 # -- shared pieces -----------------------------------------------------------------------------

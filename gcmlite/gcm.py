@@ -75,6 +75,8 @@ class GCM(nn.Module):
         self.prior = TemporalPrior((1,)) if prior is None else prior
         if not isinstance(self.prior, Prior):
             raise TypeError(f"prior must be a gcmlite Prior; got {type(self.prior).__name__}")
+        if max_vertices is not None and (not isinstance(max_vertices, int) or max_vertices < 1):
+            raise ValueError(f"max_vertices must be a positive integer or None; got {max_vertices!r}")
         self.form, self.max_vertices = form, max_vertices
         sizes = [input_size] + [hidden_size] * num_layers
         self.graph_layers = nn.ModuleList(
@@ -84,13 +86,17 @@ class GCM(nn.Module):
 
     # -- state -------------------------------------------------------------------------------
     def initial_state(self, batch_size: int, device=None, dtype=None, generator: torch.Generator | None = None) -> GraphState:
-        """An empty memory for ``batch_size`` rows. Each row gets a random noise seed from
-        ``generator`` (default: torch's global generator, so ``torch.manual_seed`` fixes it)."""
+        """An empty memory for ``batch_size`` rows. If the prior draws random edges (the learned
+        prior), each row gets a random noise seed from ``generator`` (default: torch's global
+        generator, so ``torch.manual_seed`` fixes it); otherwise no random number is drawn and
+        the seeds are 0, so adding a GCM to a program does not change its other random numbers."""
         p = next(self.parameters())
         device, dtype = device or p.device, dtype or p.dtype
-        sizes = [self.input_size] + [self.hidden_size] * (len(self.graph_layers) - 1)
-        z = tuple(torch.zeros(batch_size, 0, f, device=device, dtype=dtype) for f in sizes)
-        seed = torch.randint(0, 2**31 - 1, (batch_size,), generator=generator).to(device)
+        z = tuple(torch.zeros(batch_size, 0, f, device=device, dtype=dtype) for f in self._layer_inputs())
+        if self.prior.noisy:
+            seed = torch.randint(0, 2**31 - 1, (batch_size,), generator=generator).to(device)
+        else:
+            seed = torch.zeros(batch_size, dtype=torch.long, device=device)
         zeros = torch.zeros(batch_size, dtype=torch.long, device=device)
         return GraphState(z, zeros, seed, zeros.clone())
 
@@ -99,6 +105,8 @@ class GCM(nn.Module):
         """x (B, T, F), state from a previous call or None, start (B, T) bool or None.
         Returns beliefs (B, T, hidden_size) and the memory after the last step."""
         state, start = self._check(x, state, start)
+        if x.shape[0] == 0:  # an empty batch, as nn.LSTM allows: nothing to compute
+            return x.new_zeros(0, x.shape[1], self.hidden_size), state
         v, begun = build_vertices(state, x, start)
         neighbours = self.neighbourhoods(v)
         h, cache = x, []
@@ -157,14 +165,26 @@ class GCM(nn.Module):
 
     def _check(self, x: Tensor, state: GraphState | None, start: Tensor | None) -> tuple[GraphState, Tensor]:
         start = check_segment("GCM", x, self.input_size, start, next(self.parameters()).dtype)
-        B, F = x.shape[0], x.shape[2]
+        B = x.shape[0]
         if state is None:  # every row begins a new episode, in an empty memory
-            state = self.initial_state(B, x.device, x.dtype)
-        elif state.batch_size != B:
+            return self.initial_state(B, x.device, x.dtype), start
+        if not isinstance(state, GraphState):
+            raise TypeError(f"GCM's state must be a GraphState (from a previous call or initial_state); "
+                            f"got {type(state).__name__}")
+        if state.batch_size != B:
             raise ValueError(f"state holds {state.batch_size} rows but x has {B}")
-        elif state.z[0].shape[-1] != F or len(state.z) != len(self.graph_layers):
-            raise ValueError("state does not belong to this GCM (feature sizes or layer count differ)")
+        if len(state.z) != len(self.graph_layers):
+            raise ValueError(f"state does not belong to this GCM: it holds inputs of {len(state.z)} graph layers, "
+                             f"this GCM has {len(self.graph_layers)}")
+        for h, (z, size) in enumerate(zip(state.z, self._layer_inputs())):
+            if z.shape[-1] != size:
+                raise ValueError(f"state does not belong to this GCM: its inputs of graph layer {h} have "
+                                 f"{z.shape[-1]} features, this GCM's layer {h} expects {size}")
         return state, start
+
+    def _layer_inputs(self) -> list[int]:
+        """The input size of each graph layer: |o|, then |z|."""
+        return [self.input_size] + [self.hidden_size] * (len(self.graph_layers) - 1)
 
 
 def check_causal(neighbours: Tensor | Edges | Shifts, v: Vertices, name: str) -> None:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-__all__ = ["GraphState", "Vertices", "Edges", "Shifts", "build_vertices"]
+__all__ = ["GraphState", "Vertices", "Edges", "Shifts", "build_vertices", "row_range"]
 
 
 @dataclass
@@ -61,11 +61,14 @@ class GraphState:
         return self.z[0].shape[1]
 
     def __getitem__(self, rows) -> "GraphState":
-        """Select rows (environments): ``state[idx]`` with an int tensor, slice or mask."""
+        """Select rows (environments): ``state[idx]`` with an int, int tensor, slice or mask."""
         if isinstance(rows, int):
-            rows = slice(rows, rows + 1)
+            rows = slice(*row_range(rows, self.batch_size))
         out = GraphState(tuple(z[rows] for z in self.z), self.length[rows], self.seed[rows], self.episode[rows])
         return out.trimmed()
+
+    def __iter__(self):
+        raise TypeError(NOT_A_TUPLE.format(type(self).__name__))
 
     def detach(self) -> "GraphState":
         return self.apply(Tensor.detach)
@@ -98,6 +101,22 @@ class GraphState:
         z = tuple(torch.cat([pad(s.z[h]) for s in states]) for h in range(len(states[0].z)))
         cat = lambda name: torch.cat([getattr(s, name) for s in states])  # noqa: E731
         return GraphState(z, cat("length"), cat("seed"), cat("episode"))
+
+
+NOT_A_TUPLE = ("a {} is not a tuple of tensors (as nn.LSTM's (h, c) is) and cannot be iterated; "
+               "use state.detach(), state.to(...) or state[rows]")
+
+
+def row_range(row: int, batch_size: int) -> tuple[int, int]:
+    """(start, stop) of row ``row`` (negative counts from the end); IndexError past the rows."""
+    if not -batch_size <= row < batch_size:
+        raise IndexError(f"row {row} of a state with {batch_size} rows")
+    row %= batch_size
+    return row, row + 1
+
+
+# A state is meant to be stored: torch.load's default (weights_only=True) may rebuild it.
+torch.serialization.add_safe_globals([GraphState])
 
 
 @dataclass

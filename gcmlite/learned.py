@@ -90,6 +90,8 @@ class LearnedPrior(Prior):
             l_i = phi(e_p(i) || o_i || e_p(t) || o_t), so edges can depend on content.
     """
 
+    noisy = True  # the Gumbel draws
+
     def __init__(self, hidden_size: int = 32, k: int = 5, encoding_size: int = 16,
                  temperature: float = 1.0, obs_size: int | None = None):
         super().__init__()

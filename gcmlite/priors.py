@@ -35,15 +35,31 @@ __all__ = [
 Selector = int | slice | Sequence[int] | Callable[[Tensor], Tensor]
 
 
-def select(obs: Tensor, selector: Selector) -> Tensor:
-    """Features picked from observations (B, M, F): a slice, index list or function -> (B, M, P)."""
+def check_selector(selector, name: str) -> None:
+    """Refuse, when a prior is built, what cannot pick features (``name`` begins the message)."""
+    ok = callable(selector) or isinstance(selector, (int, slice)) or (
+        isinstance(selector, (list, tuple)) and len(selector) > 0 and all(isinstance(i, int) for i in selector))
+    if not ok or isinstance(selector, bool):
+        raise TypeError(f"{name} must be an int, a slice, a non-empty sequence of ints or a function of the "
+                        f"observations; got {selector!r}")
+
+
+def select(obs: Tensor, selector: Selector, name: str = "selector") -> Tensor:
+    """Features picked from observations (B, M, F): an index, slice or index list -> (B, M, P),
+    or a function of the observations (its result as it is). An index or slice beyond the F
+    features of the observation, or a slice that picks none, is an error naming ``name``
+    (never an empty key, which would make every vertex alike)."""
     if callable(selector):
         return selector(obs)
-    if isinstance(selector, int):
-        return obs[..., selector:selector + 1]
+    F = obs.shape[-1]
     if isinstance(selector, slice):
+        if not list(range(F))[selector] or (selector.stop is not None and selector.stop > F):
+            raise ValueError(f"{name} {selector} selects features beyond the {F} features of the observation")
         return obs[..., selector]
-    return obs[..., list(selector)]
+    indices = [selector] if isinstance(selector, int) else list(selector)
+    if not all(-F <= i < F for i in indices):
+        raise ValueError(f"{name} {selector!r} selects features beyond the {F} features of the observation")
+    return obs[..., indices]
 
 
 def dense_to_edges(mask: Tensor) -> Edges:
@@ -68,6 +84,9 @@ class Prior(nn.Module):
 
     #: True when ``sparse`` is the cheaper face (bounded neighbourhoods, built in O(T)).
     sparse_native = False
+    #: True when the edges depend on random draws (read from the memory state's noise seed);
+    #: only then does ``GCM.initial_state`` draw seeds from a random generator.
+    noisy = False
 
     def dense(self, v: Vertices) -> Tensor:
         B, M = v.time.shape
@@ -137,8 +156,12 @@ class TemporalPrior(Prior):
 
     def __init__(self, offsets: int | Sequence[int] = (1,)):
         super().__init__()
-        offsets = (offsets,) if isinstance(offsets, int) else tuple(offsets)
-        if not offsets or any(not isinstance(c, int) or c < 1 for c in offsets):
+        if isinstance(offsets, int):
+            offsets = (offsets,)
+        elif isinstance(offsets, (list, tuple, range)):
+            offsets = tuple(offsets)
+        if not isinstance(offsets, tuple) or not offsets or any(
+                not isinstance(c, int) or isinstance(c, bool) or c < 1 for c in offsets):
             raise ValueError(f"TemporalPrior offsets must be positive integers; got {offsets!r}")
         self.offsets = tuple(sorted(set(offsets)))
 
@@ -182,11 +205,15 @@ class SpatialPrior(Prior):
         super().__init__()
         if not radius >= 0:
             raise ValueError(f"SpatialPrior radius must be >= 0; got {radius!r}")
+        check_selector(position, "SpatialPrior position")
         self.radius = float(radius)
         self.position = position
 
     def dense(self, v: Vertices) -> Tensor:
-        p = select(v.obs, self.position)  # (B, M, P)
+        p = select(v.obs, self.position, "SpatialPrior position")  # (B, M, P)
+        if p.shape[:-1] != v.obs.shape[:-1] or p.dim() != 3:
+            B, M, _ = v.obs.shape
+            raise ValueError(f"SpatialPrior position function returned shape {tuple(p.shape)}; expected ({B}, {M}, P)")
         # Exact distances: cdist's default switches to a faster matmul formula past 25 points,
         # whose rounding flips pairs that lie near the radius.
         d = torch.cdist(p[:, -v.num_new:], p, compute_mode="donot_use_mm_for_euclid_dist")  # (B, T, M)
@@ -326,6 +353,10 @@ class UnionPrior(Prior):
     @property
     def sparse_native(self) -> bool:  # type: ignore[override]
         return all(p.sparse_native for p in self.priors)
+
+    @property
+    def noisy(self) -> bool:  # type: ignore[override]
+        return any(p.noisy for p in self.priors)
 
     def dense(self, v: Vertices) -> Tensor:
         masks = [p.dense(v) for p in self.priors]

@@ -81,3 +81,84 @@ def test_identity_keys_of_different_sizes():
     gcm = g.GCM(4, 5, g.IdentityPrior(a=slice(0, 2), b=slice(2, 3)))
     with pytest.raises(ValueError, match="keys differ in size: a gives 2, b gives 1"):
         gcm(torch.randn(1, 3, 4))
+
+
+# -- the traps a new user meets (each was a hang, a crash deep inside, or a silent wrong answer) --
+
+def test_a_state_is_not_a_tuple_of_tensors(gcm):
+    """The LSTM idiom ``tuple(s.detach() for s in state)`` must not loop forever on a state."""
+    _, state = gcm(torch.randn(3, 4, 4))
+    with pytest.raises(TypeError, match=r"not a tuple of tensors.*state\.detach\(\)"):
+        list(state)
+    with pytest.raises(IndexError, match="row 3 of a state with 3 rows"):
+        state[3]
+    assert state[-1].batch_size == 1 and state[2].batch_size == 1
+    _, lstm_state = g.LSTM(4, 5)(torch.randn(3, 4, 4))
+    with pytest.raises(TypeError, match="not a tuple of tensors"):
+        tuple(s.detach() for s in lstm_state)
+    with pytest.raises(IndexError, match="row -4 of a state with 3 rows"):
+        lstm_state[-4]
+
+
+def test_a_state_saves_and_loads_with_torchs_defaults(gcm, tmp_path):
+    _, state = gcm(torch.randn(2, 5, 4))
+    torch.save(state, tmp_path / "state.pt")
+    loaded = torch.load(tmp_path / "state.pt")  # weights_only=True, torch's default
+    assert all(torch.equal(a, b) for a, b in zip(loaded.z, state.z)) and torch.equal(loaded.length, state.length)
+    _, lstm_state = g.LSTM(4, 5)(torch.randn(2, 5, 4))
+    torch.save(lstm_state, tmp_path / "lstm.pt")
+    assert torch.equal(torch.load(tmp_path / "lstm.pt").h, lstm_state.h)
+
+
+def test_a_gcm_without_noise_leaves_torchs_generator_alone(gcm):
+    torch.manual_seed(0)
+    expected = torch.rand(3)
+    torch.manual_seed(0)
+    gcm(torch.zeros(2, 5, 4))
+    gcm.initial_state(4)
+    assert torch.equal(torch.rand(3), expected)
+
+
+def test_an_empty_batch_gives_an_empty_result(gcm):
+    y, state = gcm(torch.randn(0, 9, 4))
+    assert y.shape == (0, 9, 5) and state.batch_size == 0
+    y, _ = gcm(torch.randn(0, 1, 4), state)
+    assert y.shape == (0, 1, 5)
+
+
+def test_a_state_of_another_hidden_size():
+    _, state = g.GCM(4, 16)(torch.randn(2, 3, 4))
+    with pytest.raises(ValueError, match=r"layer 1 .* 16 features.*expects 8"):
+        g.GCM(4, 8)(torch.randn(2, 1, 4), state)
+
+
+def test_an_lstm_state_passed_to_a_gcm(gcm):
+    h = torch.zeros(1, 2, 5)
+    with pytest.raises(TypeError, match="GCM's state must be a GraphState.*got tuple"):
+        gcm(torch.randn(2, 1, 4), (h, h))
+
+
+@pytest.mark.parametrize("position", [7, slice(5, 7), [0, 7]])
+def test_a_position_beyond_the_observation(position):
+    gcm = g.GCM(4, 5, g.SpatialPrior(1.0, position))
+    with pytest.raises(ValueError, match="SpatialPrior position .* 4 features"):
+        gcm(torch.randn(1, 3, 4))
+
+
+@pytest.mark.parametrize("position", [None, "xy", 1.5])
+def test_a_position_that_is_not_a_selector(position):
+    with pytest.raises(TypeError, match="SpatialPrior position must be"):
+        g.SpatialPrior(1.0, position)
+
+
+def test_a_position_function_of_the_wrong_shape():
+    gcm = g.GCM(4, 5, g.SpatialPrior(1.0, lambda obs: obs[..., 0]))  # (B, M): the feature axis dropped
+    with pytest.raises(ValueError, match=r"SpatialPrior position function returned shape \(1, 3\); expected \(1, 3, P\)"):
+        gcm(torch.randn(1, 3, 4))
+
+
+def test_bad_offsets_and_bounds():
+    with pytest.raises(ValueError, match="offsets must be positive integers; got 1.0"):
+        g.TemporalPrior(1.0)
+    with pytest.raises(ValueError, match="max_vertices must be a positive integer or None; got -1"):
+        g.GCM(4, 5, max_vertices=-1)
