@@ -255,6 +255,9 @@ def main(argv=None) -> dict:
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1: least noisy)")
     parser.add_argument("--ppo", action="store_true",
                         help="instead: PPO training throughput of every memory model on stateless CartPole")
+    parser.add_argument("--models", default="mlp,lstm,gru,gtrxl,dnc,gcm,gcml",
+                        help="with --ppo: the memory models to time (comma-separated; mlp is the reference)")
+    parser.add_argument("--steps", type=int, default=10_240, help="with --ppo: environment steps per timed run")
     parser.add_argument("--update", action="store_true",
                         help="instead: one PPO update of GCM and the LSTM, truncated segments against whole episodes")
     parser.add_argument("--lengths", type=int, nargs="+", default=[25, 50, 100, 200, 1000, 5000],
@@ -298,7 +301,10 @@ def main(argv=None) -> dict:
 
 
 def _main_ppo(args) -> dict:
-    result = ppo_throughput(1 if args.quick else 3, 2_560 if args.quick else 10_240)
+    models = tuple(args.models.split(","))
+    if "mlp" not in models:
+        raise SystemExit("--models must include mlp, the reference of every ratio")
+    result = ppo_throughput(1 if args.quick else 3, 2_560 if args.quick else args.steps, models)
     result["config"] = {"hidden": HIDDEN, "threads": args.threads, "torch": torch.__version__,
                         "machine": platform.machine(), "cpu": cpu_name(), "git": git_revision()}
     print("PPO training throughput, stateless CartPole, |z| = 32 (median env steps per second)")
