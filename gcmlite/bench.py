@@ -293,10 +293,20 @@ def main(argv=None) -> dict:
               f"dense/sparse {r['dense_over_sparse']:6.2f}")
     print(f"   form='auto': shifted for temporal priors; for other bounded priors sparse from "
           f"B*T*M >= {SPARSE_FROM}, dense below")
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
-        print(f"wrote {args.out}")
+    return _write(result, args.out)
+
+
+def _provenance(args) -> dict:
+    return {"hidden": HIDDEN, "threads": args.threads, "torch": torch.__version__, "machine": platform.machine(),
+            "cpu": cpu_name(), "git": git_revision()}
+
+
+def _write(result: dict, out: str | None) -> dict:
+    """Write ``result`` as JSON to ``out`` (if given) and return it."""
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {out}")
     return result
 
 
@@ -305,8 +315,7 @@ def _main_ppo(args) -> dict:
     if "mlp" not in models:
         raise SystemExit("--models must include mlp, the reference of every ratio")
     result = ppo_throughput(1 if args.quick else 3, 2_560 if args.quick else args.steps, models)
-    result["config"] = {"hidden": HIDDEN, "threads": args.threads, "torch": torch.__version__,
-                        "machine": platform.machine(), "cpu": cpu_name(), "git": git_revision()}
+    result["config"] = _provenance(args)
     print("PPO training throughput, stateless CartPole, |z| = 32 (median env steps per second)")
     harnesses = result["harnesses"]
     print("   " + " " * 6 + "".join(f"{h:>26}" for h in harnesses))
@@ -316,17 +325,12 @@ def _main_ppo(args) -> dict:
     for h, r in harnesses.items():
         q = r["ratio_to_mlp"]
         print(f"   {h}: GCM / MLP = {q['gcm']:.2f} (target >= 0.5); GCM / LSTM = {q['gcm'] / q['lstm']:.2f} (target > 1)")
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
-        print(f"wrote {args.out}")
-    return result
+    return _write(result, args.out)
 
 
 def _main_update(args) -> dict:
     result = update_cost(3 if args.quick else 15)
-    result["config"] = {"hidden": HIDDEN, "threads": args.threads, "torch": torch.__version__,
-                        "machine": platform.machine(), "cpu": cpu_name(), "git": git_revision()}
+    result["config"] = _provenance(args)
     n, e, s = result["num_envs"], result["epochs"], result["segment"]
     print(f"4. one PPO update ({e} gradient steps, {n} rows), stateless CartPole, |z| = 32 (median seconds)")
     print(f"   {'':6} {'segment of ' + str(s):>16} {'episode of ' + str(result['episode']):>16}   episode / segment")
@@ -335,11 +339,7 @@ def _main_update(args) -> dict:
         print(f"   {m:<6} {t[m + ' segment'] * 1e3:13.1f} ms {t[m + ' episode'] * 1e3:13.1f} ms   {ratio:6.2f}")
     r = result["lstm_over_gcm"]
     print(f"   LSTM / GCM: {r['segment']:.2f} on segments, {r['episode']:.2f} on whole episodes")
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
-        print(f"wrote {args.out}")
-    return result
+    return _write(result, args.out)
 
 
 if __name__ == "__main__":
