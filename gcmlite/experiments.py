@@ -10,7 +10,8 @@ Scales (``GCMLITE_SCALE``, default ``quick``):
 - quick: what CI and the notebooks run; minutes on 2 CPU cores, still enough to show memory
   mattering;
 - book: the runs whose results ship in data/ and are plotted in the chapters (3 seeds);
-- paper: the paper's budget, for someone with more machines.
+- paper: the paper's budgets and its appendix's training settings (PAPER_PPO), for someone
+  with more machines.
 
 Every run writes one JSON file with its config, the git revision and per-iteration metrics
 (see :func:`gcmlite.ppo.train`).
