@@ -258,8 +258,7 @@ class Agent(nn.Module):
 def orthogonal_init(agent: Agent) -> Agent:
     """CleanRL's initialisation: every linear layer of the memory orthogonal with gain sqrt 2,
     LSTM and GRU weights orthogonal with gain 1, the policy head 0.01, the value head 1; biases
-    0. Layers that define their own initialisation (GRU gates' biases, LayerNorms) keep theirs
-    except linear biases."""
+    0. Other parameters (GTrXL's gate bias, LayerNorms) keep their own initialisation."""
     for module in agent.memory.modules():
         if isinstance(module, nn.Linear):
             nn.init.orthogonal_(module.weight, math.sqrt(2))
@@ -354,7 +353,7 @@ class Carry:
 
 
 def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Generator, reward_scale: float = 1.0,
-            gamma: float = 0.99, learn: bool = True):
+            gamma: float | None = None, learn: bool = True):
     """Step all environments ``num_steps`` times, calling the memory one step at a time.
 
     Returns the segment as a dict of (T, N, ...) tensors, the carry for the next segment, and
@@ -363,8 +362,10 @@ def collect(agent: Agent, vec, carry: Carry, num_steps: int, sampler: torch.Gene
     (the memory state at the segment's start) and "prefix" (per environment, the inputs (L, F)
     of its episode before the segment, for whole-episode replay). With ``learn`` the agent's
     running statistics are updated (observations before they are read; the discounted return,
-    with ``gamma``, before a reward is scaled by it).
+    with ``gamma``, before a reward is scaled by it; an agent that normalises rewards needs it).
     """
+    if agent.return_norm is not None and gamma is None:
+        raise ValueError("this agent normalises rewards by the discounted return: pass collect(..., gamma=...)")
     keys = ("obs", "input", "start", "action", "logp", "logits", "value", "reward", "done", "next_value")
     buf = {k: [] for k in keys}
     state0, state, obs, start = carry.state.detach(), carry.state, carry.obs, carry.start

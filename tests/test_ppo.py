@@ -180,8 +180,8 @@ def _two_segments(memory, T=24, seed=0):
     torch.manual_seed(seed)
     agent = make_agent(config, vec.envs[0])
     sampler = torch.Generator().manual_seed(seed)
-    _, carry, _ = collect(agent, vec, Carry.begin(agent, vec, seed), T, sampler)
-    b, _, _ = collect(agent, vec, carry, T, sampler)
+    _, carry, _ = collect(agent, vec, Carry.begin(agent, vec, seed), T, sampler, gamma=config.gamma)
+    b, _, _ = collect(agent, vec, carry, T, sampler, gamma=config.gamma)
     return agent, b
 
 
@@ -292,6 +292,16 @@ def test_orthogonal_init():
         if memory == "lstm":
             lstm = next(m for m in agent.memory.modules() if isinstance(m, torch.nn.LSTM))
             assert all(p.abs().sum() == 0 for n, p in lstm.named_parameters() if "bias" in n)
+
+
+def test_collect_needs_gamma_to_normalise_rewards():
+    from gcmlite.ppo import Carry, collect, make_agent, make_envs
+
+    config = PPOConfig(memory="mlp", num_envs=2)
+    vec = make_envs(config)
+    agent = make_agent(config, vec.envs[0])
+    with pytest.raises(ValueError, match="pass collect"):
+        collect(agent, vec, Carry.begin(agent, vec, 0), 4, torch.Generator().manual_seed(0))
 
 
 def test_kl_coefficient_stays_within_its_bounds():
