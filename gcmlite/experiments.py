@@ -32,12 +32,13 @@ import numpy as np
 from .bench import git_revision
 from .concentration import CONCENTRATION as CONCENTRATION_ID
 from .navigation import NAVIGATION as NAVIGATION_ID
-from .ppo import PPOConfig, train
+from .ppo import LEGACY, PPOConfig, train
 
-__all__ = ["scale", "CARTPOLE", "cartpole_runs", "CARTPOLE_VALUE", "cartpole_value_runs",
+__all__ = ["scale", "base_config", "PAPER_PPO", "RLLIB_DEFAULTS", "CARTPOLE", "cartpole_runs",
+           "HARNESS_VARIANTS", "CARTPOLE_HARNESS", "cartpole_harness_runs", "CARTPOLE_VALUE", "cartpole_value_runs",
            "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs",
            "NAVIGATION", "NAVIGATION_MODELS", "navigation_runs", "run_all", "load_runs", "confidence_band",
-           "steps_to_reach", "stability", "PAPER_PPO", "RLLIB_DEFAULTS", "base_config", "HARNESS_VARIANTS", "CARTPOLE_HARNESS", "cartpole_harness_runs", "DATA"]
+           "steps_to_reach", "stability", "DATA"]
 
 SCALES = ("quick", "book", "paper")
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -121,9 +122,8 @@ def cartpole_runs(scale_name: str | None = None, base: PPOConfig | None = None) 
 #: defaults, and the defaults with whole-episode replay. Each variant names the PPOConfig
 #: fields it sets; "defaults" sets none. One folder per variant (data/cartpole_harness/<variant>).
 HARNESS_VARIANTS = {
-    "legacy": {"obs_norm": False, "reward_norm": False, "ortho_init": False, "anneal_lr": False,
-               "kl_coef_bounds": (0.0, math.inf)},
-    "normalised": {"ortho_init": False, "anneal_lr": False, "kl_coef_bounds": (0.0, math.inf)},
+    "legacy": dict(LEGACY),
+    "normalised": {**LEGACY, "obs_norm": True, "reward_norm": True},
     "defaults": {},
     "episode": {"replay": "episode"},
 }
