@@ -324,7 +324,8 @@ def _main_ppo(args) -> dict:
         print(f"   {m:<6}{cells}")
     for h, r in harnesses.items():
         q = r["ratio_to_mlp"]
-        print(f"   {h}: GCM / MLP = {q['gcm']:.2f} (target >= 0.5); GCM / LSTM = {q['gcm'] / q['lstm']:.2f} (target > 1)")
+        if {"gcm", "lstm"} <= set(q):  # the targets' two ratios, when both models were timed
+            print(f"   {h}: GCM / MLP = {q['gcm']:.2f} (target >= 0.5); GCM / LSTM = {q['gcm'] / q['lstm']:.2f} (target > 1)")
     return _write(result, args.out)
 
 
