@@ -29,6 +29,7 @@ from dataclasses import dataclass, fields, is_dataclass
 from pathlib import Path
 
 import torch
+import torch.utils._pytree as pytree
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
@@ -51,20 +52,29 @@ class Work:
             gathers, sums over a neighbourhood) is not included.
         ops: how many aten operators it called: each is at least one kernel launch, so this
             is the fixed per-call overhead, and, for a loop, its sequential depth.
+        written: how many tensor elements those operators wrote (the outputs of every
+            operator that is not a view): a step that copies its memory writes as many
+            elements as the memory holds.
     """
 
     flops: int
     ops: int
+    written: int = 0
 
 
 class _OpCounter(TorchDispatchMode):
     def __init__(self):
         super().__init__()
-        self.calls = 0
+        self.calls = self.written = 0
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         self.calls += 1
-        return func(*args, **(kwargs or {}))
+        out = func(*args, **(kwargs or {}))
+        if not func.is_view:
+            for t in pytree.tree_leaves(out):
+                if isinstance(t, torch.Tensor):
+                    self.written += t.numel()
+        return out
 
 
 def _inplace_addmm_flops(self_shape, a_shape, b_shape, *args, out_shape=None, **kwargs) -> int:
@@ -77,7 +87,7 @@ def work(fn, *args, **kwargs) -> Work:
     flops = FlopCounterMode(display=False, custom_mapping={torch.ops.aten.addmm_: _inplace_addmm_flops})
     with torch.no_grad(), flops, counter:
         fn(*args, **kwargs)
-    return Work(int(flops.get_total_flops()), counter.calls)
+    return Work(int(flops.get_total_flops()), counter.calls, counter.written)
 
 
 def state_bytes(state) -> int:

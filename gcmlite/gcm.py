@@ -23,7 +23,7 @@ import torch
 from torch import Tensor, nn
 
 from .checks import check_segment
-from .graph import Edges, GraphState, Shifts, Vertices, build_vertices
+from .graph import Edges, GraphState, Room, Shifts, Vertices, build_vertices
 from .layers import GraphConv, check_aggregation
 from .priors import Prior, TemporalPrior, dense_to_edges
 
@@ -52,7 +52,7 @@ class GCM(nn.Module):
         aggregation: ``"sum"``, ``"mean"`` or ``"max"`` (sum for cartpole and concentration,
             mean for navigation in the paper).
         form: how neighbourhoods reach the GNN: ``"dense"`` (masked matmul), ``"sparse"``
-            (edge list), ``"shifted"`` (fixed look-backs; temporal prior only) or ``"auto"``:
+            (edge list), ``"shifted"`` (fixed look-backs: temporal and empty priors) or ``"auto"``:
             shifted where the prior has that face, else sparse for priors with a native sparse
             face once B * T * M >= SPARSE_FROM, else dense. Same numbers whichever is used.
         max_vertices: optional bound on an episode's length; going past it raises an error
@@ -107,21 +107,33 @@ class GCM(nn.Module):
         state, start = self._check(x, state, start)
         if x.shape[0] == 0:  # an empty batch, as nn.LSTM allows: nothing to compute
             return x.new_zeros(0, x.shape[1], self.hidden_size), state
-        v, begun = build_vertices(state, x, start)
+        # With autograd off (acting), the new columns are written into the state's room;
+        # otherwise the stored and new columns are concatenated.
+        room = Room.after(state, x.shape[1])
+        N = state.num_slots
+
+        def stored_then_new(h_index: int, new: Tensor) -> Tensor:  # (B, N + T, F_h)
+            if room is not None:
+                return room[0].write(h_index, room[1], new, N)
+            stored = state.z[h_index]
+            return torch.cat([stored, new], dim=1) if stored.shape[1] else new
+
+        keys = stored_then_new(0, x)
+        v, begun = build_vertices(state, x, start, obs=keys)
         neighbours = self.neighbourhoods(v)
         h, cache = x, []
         for h_index, layer in enumerate(self.graph_layers):
-            stored = state.z[h_index]
-            keys = torch.cat([stored, h], dim=1) if stored.shape[1] else h  # (B, N + T, F_h): stored, then new
+            if h_index:
+                keys = stored_then_new(h_index, h)
             cache.append(keys)
             h = layer(h, keys, neighbours)  # (B, T, hidden)
         for layer in self.dense_layers:
             h = torch.tanh(layer(h))
-        return h, self._next_state(state, cache, v, begun)
+        return h, self._next_state(state, cache, v, begun, room)
 
     def neighbourhoods(self, v: Vertices) -> Tensor | Edges | Shifts:
         """The neighbourhoods of the new vertices in the form the GNN will use (see ``form``)."""
-        B, M = v.time.shape
+        B, M = v.obs.shape[:2]
         form = self.form
         if form == "auto":
             if hasattr(self.prior, "shifts"):
@@ -153,15 +165,19 @@ class GCM(nn.Module):
         q_col = M - T + e.query
         return Edges(e.batch, v.time[e.batch, q_col], v.time[e.batch, e.key], None, v.episode[e.batch, q_col])
 
-    def _next_state(self, state: GraphState, cache: list[Tensor], v: Vertices, begun: Tensor) -> GraphState:
-        last = v.episode[:, -1:]  # (B, 1): each row keeps only its latest episode
-        length = (v.episode == last).sum(dim=1)  # (B,)
-        if self.max_vertices is not None and int(length.max()) > self.max_vertices:
-            raise ValueError(f"an episode reached {int(length.max())} vertices, more than max_vertices="
-                             f"{self.max_vertices}; raise the bound or end episodes sooner")
+    def _next_state(self, state: GraphState, cache: list[Tensor], v: Vertices, begun: Tensor,
+                    room: tuple[Room, int] | None) -> GraphState:
+        length = v.new_time[:, -1] + 1  # (B,): each row keeps only its latest episode
         keep = int(length.max())
+        if self.max_vertices is not None and keep > self.max_vertices:
+            raise ValueError(f"an episode reached {keep} vertices, more than max_vertices="
+                             f"{self.max_vertices}; raise the bound or end episodes sooner")
         z = tuple(c[:, c.shape[1] - keep:] for c in cache)
-        return GraphState(z, length, state.seed, state.episode + begun)
+        out = GraphState(z, length, state.seed, state.episode + begun)
+        if room is not None:  # the columns are written: commit them, and step on from here
+            room[0].end = room[1] + v.num_new
+            out._room = (room[0], room[0].end)
+        return out
 
     def _check(self, x: Tensor, state: GraphState | None, start: Tensor | None) -> tuple[GraphState, Tensor]:
         start = check_segment("GCM", x, self.input_size, start, next(self.parameters()).dtype)
@@ -192,7 +208,7 @@ def check_causal(neighbours: Tensor | Edges | Shifts, v: Vertices, name: str) ->
     T, M = v.num_new, v.num_columns
     if isinstance(neighbours, Shifts):  # a look-back of c is in the episode when t >= c
         c = torch.tensor(neighbours.offsets, device=v.obs.device)
-        bad = (c < 1).any() or (neighbours.valid & (v.time[:, -T:, None] < c)).any()
+        bad = (c < 1).any() or (neighbours.valid & (v.new_time[:, :, None] < c)).any()
     elif isinstance(neighbours, Edges):
         q_col = M - T + neighbours.query
         ep_key = v.episode[neighbours.batch, neighbours.key]

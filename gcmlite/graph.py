@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-__all__ = ["GraphState", "Vertices", "Edges", "Shifts", "build_vertices", "row_range"]
+__all__ = ["GraphState", "Room", "Vertices", "Edges", "Shifts", "build_vertices", "row_range"]
 
 
 @dataclass
@@ -44,12 +44,22 @@ class GraphState:
             current episode, so replaying it reproduces the learned prior's edges.
 
     A plain structure of tensors: index it by rows, detach it, move it, store it.
+
+    A state returned by a call with autograd off may sit in a :class:`Room`, preallocated
+    columns that the next step writes into instead of copying the memory; that is invisible
+    to its user (``z`` are exactly the stored columns, and nothing writes over them).
     """
 
     z: tuple[Tensor, ...]
     length: Tensor
     seed: Tensor
     episode: Tensor
+    _room = None  # (Room, column after this state's last one), or None; not a field
+
+    def __getstate__(self) -> dict:
+        """Pickle (torch.save) only the state's own columns, never its room's spare ones."""
+        z = tuple(t.clone() for t in self.z) if self._room is not None else self.z
+        return {"z": z, "length": self.length, "seed": self.seed, "episode": self.episode}
 
     @property
     def batch_size(self) -> int:
@@ -103,6 +113,54 @@ class GraphState:
         return GraphState(z, cat("length"), cat("seed"), cat("episode"))
 
 
+class Room:
+    """Preallocated columns in which a run of acting steps writes its new vertices in place.
+
+    One buffer (B, capacity, F_h) per graph layer; columns [0, end) are written, and every
+    state in the room is a view of some columns before ``end``. A step from the state that
+    ends at ``end`` writes the next columns and moves ``end`` on; a step from any other state
+    (an older one, or a branch) gets a room of its own, so no state ever changes after it is
+    returned. When the buffers are full, the live columns move to a room twice their size:
+    appending costs O(1) per step, amortised, instead of a copy of the whole memory.
+    """
+
+    MIN_CAPACITY = 16
+
+    def __init__(self, state: GraphState, new: int):
+        N = state.num_slots
+        capacity = max(2 * (N + new), self.MIN_CAPACITY)
+        self.buffers = tuple(z.new_empty(z.shape[0], capacity, z.shape[2]) for z in state.z)
+        for buffer, z in zip(self.buffers, state.z):
+            buffer[:, :N] = z
+        self.end = N
+        self.inference = torch.is_inference_mode_enabled()  # then the buffers are inference tensors
+
+    @property
+    def capacity(self) -> int:
+        return self.buffers[0].shape[1]
+
+    @staticmethod
+    def after(state: GraphState, new: int) -> tuple["Room", int] | None:
+        """(room, end): where the ``new`` columns after ``state`` go, written from column
+        ``end`` on; None when autograd is on, since a tensor it saved could be written over
+        (the caller then concatenates, as it would without rooms)."""
+        if torch.is_grad_enabled():
+            return None
+        if state._room is not None:
+            room, end = state._room
+            if room.end == end and end + new <= room.capacity and (torch.is_inference_mode_enabled() or not room.inference):
+                return room, end
+        room = Room(state, new)
+        return room, room.end
+
+    def write(self, layer: int, end: int, new: Tensor, stored: int) -> Tensor:
+        """Write ``new`` (B, T, F) after column ``end`` of a layer's buffer; return the ``stored``
+        columns before it and the new ones, (B, stored + T, F), as a view."""
+        T = new.shape[1]
+        self.buffers[layer][:, end:end + T] = new
+        return self.buffers[layer][:, end - stored:end + T]
+
+
 NOT_A_TUPLE = ("a {} is not a tuple of tensors (as nn.LSTM's (h, c) is) and cannot be iterated; "
                "use state.detach(), state.to(...) or state[rows]")
 
@@ -145,7 +203,6 @@ class Shifts:
     valid: Tensor  # (B, T, C) bool
 
 
-@dataclass
 class Vertices:
     """What a prior sees: every vertex the new ones may link to, and the new ones themselves.
 
@@ -159,14 +216,44 @@ class Vertices:
             join columns with different labels.
         num_new: T; the last T columns are the new vertices whose neighbourhoods are formed.
         row_seed, row_episode: (B,) the state's noise seed and episode count of each row.
+
+    ``time`` and ``episode`` cover all M columns, so :func:`build_vertices` computes them only
+    when a prior first reads them; ``new_time``, all the temporal prior needs, costs O(B T)
+    however long the episode, which keeps an acting step's cost flat.
     """
 
-    obs: Tensor
-    time: Tensor
-    episode: Tensor
-    num_new: int
-    row_seed: Tensor
-    row_episode: Tensor
+    def __init__(self, obs: Tensor, time: Tensor | None, episode: Tensor | None, num_new: int,
+                 row_seed: Tensor, row_episode: Tensor):
+        self.obs, self.num_new, self.row_seed, self.row_episode = obs, num_new, row_seed, row_episode
+        self._time, self._episode = time, episode
+        self._new_time = None
+        self._layout = None  # (stored length (B,), starts (B, T)) to lay out time and episode from
+
+    @property
+    def time(self) -> Tensor:
+        if self._time is None:
+            self._time, self._episode = _layout(self.num_columns - self.num_new, *self._layout)
+        return self._time
+
+    @property
+    def episode(self) -> Tensor:
+        if self._episode is None:
+            self.time  # noqa: B018 - lays out both
+        return self._episode
+
+    @property
+    def new_time(self) -> Tensor:
+        """(B, T) int64, the step within its episode of each new vertex."""
+        if self._new_time is None:
+            if self._time is not None or self._layout is None:
+                self._new_time = self.time[:, -self.num_new:]
+            else:
+                length, start = self._layout
+                T = self.num_new
+                steps = torch.arange(T, device=start.device)
+                begun = torch.cummax(torch.where(start, steps, -1), dim=1).values  # (B, T): last start so far
+                self._new_time = torch.where(begun >= 0, steps - begun, length[:, None] + steps)
+        return self._new_time
 
     @property
     def seed(self) -> Tensor:
@@ -196,34 +283,42 @@ class Vertices:
         return same & valid & before[None]
 
 
-def build_vertices(state: GraphState, x: Tensor, start: Tensor) -> tuple[Vertices, Tensor]:
+def build_vertices(state: GraphState, x: Tensor, start: Tensor, obs: Tensor | None = None) -> tuple[Vertices, Tensor]:
     """Lay the new segment ``x`` (B, T, F) after the stored vertices of ``state``.
 
-    ``start`` (B, T) bool marks steps that begin a new episode. Returns the Vertices view and
-    the (B,) number of episodes begun within the segment.
+    ``start`` (B, T) bool marks steps that begin a new episode; ``obs`` is the stored and new
+    observations (B, N + T, F) if the caller already has them (otherwise they are
+    concatenated here). Returns the Vertices view and the (B,) number of episodes begun
+    within the segment.
     """
-    B, T, _ = x.shape
-    N = state.num_slots
-    device = x.device
     # A start on an empty row begins the episode the row was already waiting for: it does not
     # count as another one, so gcm(x) and gcm(x, gcm.initial_state(B)) number episodes alike.
     start = start.clone()
     start[:, 0] &= state.length > 0
-    obs = torch.cat([state.z[0], x], dim=1)  # (B, M, F)
-    cols = torch.arange(N + T, device=device)
+    if obs is None:
+        obs = torch.cat([state.z[0], x], dim=1)  # (B, M, F)
+    v = Vertices(obs, None, None, x.shape[1], state.seed, state.episode)
+    v._layout = (state.length, start)
+    return v, start.sum(dim=1)
 
+
+def _layout(N: int, length: Tensor, start: Tensor) -> tuple[Tensor, Tensor]:
+    """(time, episode), each (B, N + T), of N stored slots (the last ``length`` of them the
+    stored episode) followed by T new vertices with episode starts ``start`` (B, T)."""
+    B, T = start.shape
+    device = start.device
+    cols = torch.arange(N + T, device=device)
     # Empty slots get episode label -1; the stored episode is 0; each start opens 1, 2, ...
-    stored_valid = cols[None, :N] >= (N - state.length)[:, None]  # (B, N)
+    stored_valid = cols[None, :N] >= (N - length)[:, None]  # (B, N)
     starts = torch.cumsum(start.long(), dim=1)  # (B, T)
     episode = torch.cat([torch.where(stored_valid, 0, -1), starts], dim=1)  # (B, M)
-
     # The step within an episode counts from the column where the episode began.
-    first_stored = (N - state.length)[:, None].expand(B, N + T)
+    first_stored = (N - length)[:, None].expand(B, N + T)
     begin = torch.where(start, cols[None, N:], -1)  # (B, T): column of each start
     begin = torch.cat([torch.full((B, N), -1, device=device, dtype=torch.long), begin], dim=1)
     begin = torch.maximum(torch.cummax(begin, dim=1).values, first_stored)
     time = torch.where(episode >= 0, cols[None, :] - begin, -1)
-    return Vertices(obs, time, episode, T, state.seed, state.episode), starts[:, -1]
+    return time, episode
 
 
 def mix_seed(seed: Tensor, n: Tensor) -> Tensor:

@@ -83,6 +83,8 @@ def aggregate_sparse(edges: Edges, keys: Tensor, num_queries: int, aggregation: 
 def aggregate_shifts(shifts: Shifts, keys: Tensor, num_queries: int, aggregation: str) -> Tensor:
     """agg over fixed look-backs (the temporal prior); keys (B, M, F) -> (B, T, F)."""
     check_aggregation(aggregation)
+    if not shifts.offsets:  # no neighbours: every aggregation gives zeros
+        return keys.new_zeros(keys.shape[0], num_queries, keys.shape[2])
     T, cmax = num_queries, max(shifts.offsets)
     N = keys.shape[1] - T  # stored columns before the new vertices
     if N < cmax:  # too few columns to look back on: pad with zeros on the left

@@ -101,7 +101,7 @@ class Prior(nn.Module):
         if form == "shifted":
             if not hasattr(self, "shifts"):
                 raise ValueError(f"{type(self).__name__} has no shifted form (only fixed look-backs, "
-                                 "the temporal prior, do); use form='dense' or 'sparse'")
+                                 "as the temporal and empty priors have, do); use form='dense' or 'sparse'")
             return self.shifts(v)
         return self.sparse(v) if form == "sparse" else self.dense(v)
 
@@ -125,6 +125,10 @@ class EmptyPrior(Prior):
     def sparse(self, v: Vertices) -> Edges:
         e = torch.zeros(0, dtype=torch.long, device=v.obs.device)
         return Edges(e, e, e)
+
+    def shifts(self, v: Vertices) -> Shifts:
+        """No look-backs at all: the cheapest form, whatever the episode's length."""
+        return Shifts((), torch.zeros(v.obs.shape[0], v.num_new, 0, dtype=torch.bool, device=v.obs.device))
 
 
 class DensePrior(Prior):
@@ -166,9 +170,9 @@ class TemporalPrior(Prior):
         self.offsets = tuple(sorted(set(offsets)))
 
     def sparse(self, v: Vertices) -> Edges:
-        B, M = v.time.shape
+        M = v.num_columns
         T = v.num_new
-        q_time = v.time[:, -T:]  # (B, T)
+        q_time = v.new_time  # (B, T)
         c = torch.tensor(self.offsets, device=v.obs.device)  # (C,)
         # Columns of one episode are contiguous, so t - c is c columns to the left.
         ok = q_time[:, :, None] >= c  # (B, T, C)
@@ -178,7 +182,7 @@ class TemporalPrior(Prior):
 
     def shifts(self, v: Vertices) -> Shifts:
         c = torch.tensor(self.offsets, device=v.obs.device)
-        return Shifts(self.offsets, v.time[:, -v.num_new:, None] >= c)  # (B, T, C)
+        return Shifts(self.offsets, v.new_time[:, :, None] >= c)  # (B, T, C)
 
     def dense(self, v: Vertices) -> Tensor:
         T = v.num_new
