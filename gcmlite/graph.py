@@ -143,9 +143,12 @@ class Room:
     def after(state: GraphState, new: int) -> tuple["Room", int] | None:
         """(room, end): where the ``new`` columns after ``state`` go, written from column
         ``end`` on; None when autograd is on, since a tensor it saved could be written over
-        (the caller then concatenates, as it would without rooms)."""
+        (the caller then concatenates, as it would without rooms), and for a segment longer
+        than the memory it extends, for which concatenating is as cheap."""
         if torch.is_grad_enabled():
             return None
+        if state._room is None and new > state.num_slots:
+            return None  # a long segment on a short memory: concatenating copies at most 2 T columns
         if state._room is not None:
             room, end = state._room
             if room.end == end and end + new <= room.capacity and (torch.is_inference_mode_enabled() or not room.inference):

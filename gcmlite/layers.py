@@ -21,6 +21,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from .fused import shifted_graph_conv
 from .graph import Edges, Shifts
 
 __all__ = ["GraphConv", "aggregate_dense", "aggregate_sparse", "aggregate_shifts", "AGGREGATIONS"]
@@ -114,6 +115,20 @@ def aggregate_shifts(shifts: Shifts, keys: Tensor, num_queries: int, aggregation
     return total
 
 
+def shift_weights(shifts: Shifts, stored: int, aggregation: str, dtype) -> Tensor | None:
+    """The weight (B, T, C) of each look-back in a sum or mean over fixed look-backs: 0 where it
+    is not a neighbour, 1 (sum) or 1/degree (mean) where it is. None for a sum in which every
+    look-back that lands on a real column is a neighbour (no episode starts among the new
+    vertices): then nothing needs masking."""
+    T = shifts.valid.shape[1]
+    if aggregation == "mean":
+        w = shifts.valid.to(dtype)
+        return w / w.sum(dim=2, keepdim=True).clamp(min=1)
+    c = torch.tensor(shifts.offsets, dtype=torch.long, device=shifts.valid.device)
+    real = torch.arange(T, device=shifts.valid.device)[:, None] >= c - stored  # (T, C): not before column 0
+    return shifts.valid.to(dtype) if bool((~shifts.valid & real).any()) else None
+
+
 class GraphConv(nn.Module):
     """One 1-GNN layer (Eq. 3): root weights W_1, b and neighbourhood weights W_2.
 
@@ -135,8 +150,18 @@ class GraphConv(nn.Module):
         self.neighbour = nn.Linear(in_size, out_size, bias=False)  # W_2^h
         self.activation = activation
 
-    def forward(self, queries: Tensor, keys: Tensor, neighbours: Tensor | Edges) -> Tensor:
+    def forward(self, queries: Tensor, keys: Tensor, neighbours: Tensor | Edges | Shifts) -> Tensor:
         T = queries.shape[1]
+        if isinstance(neighbours, Shifts) and self.aggregation != "max" and self.activation is torch.tanh:
+            # Fixed look-backs: one fused autograd node (gcmlite.fused). The last T keys are the
+            # new vertices themselves, as GCM passes them: the queries stand for them.
+            if keys.shape[1] < T or keys.shape[0] != queries.shape[0]:
+                raise ValueError(f"keys {tuple(keys.shape)} must end with the {T} queries {tuple(queries.shape)}")
+            N = keys.shape[1] - T
+            S = min(N, max(neighbours.offsets, default=0))
+            weight = shift_weights(neighbours, N, self.aggregation, queries.dtype)
+            return shifted_graph_conv(queries, keys[:, N - S:N], self.root.weight, self.root.bias,
+                                      self.neighbour.weight, weight, neighbours.offsets)
         if isinstance(neighbours, Shifts):
             agg = aggregate_shifts(neighbours, keys, T, self.aggregation)
         elif isinstance(neighbours, Edges):
