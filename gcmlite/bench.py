@@ -140,23 +140,171 @@ def step_latency(repeats: int) -> dict:
     }
 
 
-def gcm_vs_lstm(repeats: int) -> dict:
+def gcm_vs_lstm(repeats: int, T: int = 200, B: int = 32) -> dict:
+    """Forward + backward over B episodes of T steps: GCM (temporal {t-1, t-2}, its fused
+    training pass) against ``torch.nn.LSTM`` of the same size, and against GCM with the
+    layers unfused (what autograd builds from the parts; same numbers)."""
     torch.manual_seed(0)
-    B, T = 32, 200
     x = torch.randn(B, T, FEATURES)
     gcm = GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)))
+    unfused = GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)))
+    unfused.load_state_dict(gcm.state_dict())
+    for layer in unfused.graph_layers:
+        layer.activation = _plain_tanh
     lstm = torch.nn.LSTM(FEATURES, HIDDEN, batch_first=True)
 
-    def run_gcm():
-        y, _ = gcm(x)
-        y.square().mean().backward()
+    def run(model):
+        def fn():
+            y, _ = model(x)
+            y.square().mean().backward()
+        return fn
 
-    def run_lstm():
-        y, _ = lstm(x)
-        y.square().mean().backward()
+    times = median_times({"gcm": run(gcm), "lstm": run(lstm), "gcm unfused": run(unfused)}, repeats)
+    return {"seconds": times, "B": B, "T": T, "gcm_over_lstm": times["gcm"] / times["lstm"],
+            "unfused_over_lstm": times["gcm unfused"] / times["lstm"]}
 
-    times = median_times({"gcm": run_gcm, "lstm": run_lstm}, repeats)
-    return {"seconds": times, "gcm_over_lstm": times["gcm"] / times["lstm"]}
+
+def _plain_tanh(x):  # not torch.tanh itself, so GraphConv takes its unfused path
+    return torch.tanh(x)
+
+
+class ReferenceDenseGCM(torch.nn.Module):
+    """The paper's released DenseGCM, rewritten in plain torch for timing: a fixed graph of
+    ``graph_size`` vertex slots (B, N, F) with a dense adjacency (B, N, N); each step clones
+    both, writes the observation into the next slot and its temporal edges into the
+    adjacency, and runs every graph layer (PyG's DenseGraphConv: W_1 z + W_2 (A z) + b, then
+    tanh) over all N slots, reading the belief at the new one. Built from a gcmlite GCM with
+    the temporal prior, whose weights it copies, so both give the same beliefs."""
+
+    def __init__(self, gcm: GCM, graph_size: int = 128):
+        super().__init__()
+        self.layers, self.offsets, self.graph_size = gcm.graph_layers, gcm.prior.offsets, graph_size
+
+    def initial_state(self, B: int):
+        N, F = self.graph_size, self.layers[0].root.in_features
+        return torch.zeros(B, N, F), torch.zeros(B, N, N), torch.zeros(B, dtype=torch.long)
+
+    def forward(self, x, state):  # x (B, F)
+        nodes, adj, count = state
+        rows = torch.arange(x.shape[0])
+        nodes = nodes.clone()
+        nodes[rows, count] = x
+        adj = adj.clone()
+        for c in self.offsets:
+            ok = count >= c
+            adj[rows[ok], count[ok], count[ok] - c] = 1.0
+        h = nodes
+        for layer in self.layers:
+            h = torch.tanh(layer.root(h) + layer.neighbour(adj @ h))
+        return h[rows, count], (nodes, adj, count + 1)
+
+
+def acting(repeats: int, batch: int = 8, lengths=(16, 4096, 100_000), steps: int = 50, graph_size: int = 128) -> dict:
+    """One acting step (a batch of ``batch`` environments, autograd off) of GCM with the
+    temporal prior {t-1, t-2} after t stored vertices, for each t in ``lengths``; of
+    ``torch.nn.LSTM``; and of the reference DenseGCM (:class:`ReferenceDenseGCM`) at the
+    first t. Each round starts every contender from its state at t (built untimed) and times
+    ``steps`` steps, as an acting loop takes them; rounds interleave the contenders."""
+    torch.manual_seed(0)
+    gcm = GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)))
+    lstm = torch.nn.LSTM(FEATURES, HIDDEN, batch_first=True)
+    reference = ReferenceDenseGCM(gcm, graph_size)
+    xs = torch.randn(steps, batch, 1, FEATURES)
+    out = {"batch": batch, "steps": steps, "graph_size": graph_size, "lengths": list(lengths)}
+    with torch.inference_mode():
+        # the reference and gcmlite give the same beliefs
+        history = torch.randn(batch, lengths[0], FEATURES)
+        want, _ = gcm(history)
+        ref_state = reference.initial_state(batch)
+        for t in range(lengths[0]):
+            got, ref_state = reference(history[:, t], ref_state)
+        out["reference_max_difference"] = float((got - want[:, -1]).abs().max())
+        bases = {t: gcm(torch.randn(batch, t, FEATURES))[1] for t in lengths}
+
+        def gcm_from(t):
+            def setup():
+                return gcm(xs[0], bases[t])[1]  # a first step opens the state's room (untimed)
+
+            def run(state):
+                for x in xs:
+                    _, state = gcm(x, state)
+                return state
+            return setup, run
+
+        def lstm_setup():
+            return lstm(xs[0])[1]
+
+        def lstm_run(state):
+            for x in xs:
+                _, state = lstm(x, state)
+            return state
+
+        def ref_run(state):
+            for x in xs:
+                _, state = reference(x[:, 0], state)
+            return state
+
+        contenders = {f"gcm t={t}": gcm_from(t) for t in lengths}
+        contenders["lstm"] = (lstm_setup, lstm_run)
+        contenders[f"reference t={lengths[0]}"] = (lambda: ref_state, ref_run)
+        samples = {name: [] for name in contenders}
+        for _ in range(repeats + 1):  # the first round warms up
+            for name, (setup, run) in contenders.items():
+                state = setup()
+                t0 = time.perf_counter()
+                run(state)
+                samples[name].append((time.perf_counter() - t0) / steps)
+        seconds = {name: statistics.median(v[1:]) for name, v in samples.items()}
+        state = gcm_from(lengths[0])[0]()
+        step_work = {"gcm": work(gcm, xs[1], state), "lstm": work(lstm, xs[1], lstm_setup()),
+                     "reference": work(reference, xs[1][:, 0], ref_state)}
+        grown = gcm(xs[1], state)[1]
+        per_vertex = sum(z[:, -1:].numel() * z.element_size() for z in grown.z) // batch
+        memory = {f"gcm t={t}": state_bytes(bases[t]) for t in lengths}
+        memory.update({"lstm": state_bytes_of(lstm_setup()), f"reference": state_bytes_of(ref_state),
+                       "gcm per step per row": per_vertex})
+    first = lengths[0]
+    out.update({"seconds": seconds, "state_bytes": memory,
+                "ops_per_step": {k: w.ops for k, w in step_work.items()},
+                "written_per_step": {k: w.written for k, w in step_work.items()},
+                "growth": {f"t={t} / t={first}": seconds[f"gcm t={t}"] / seconds[f"gcm t={first}"] for t in lengths[1:]},
+                "reference_over_gcm": seconds[f"reference t={first}"] / seconds[f"gcm t={first}"],
+                "gcm_over_lstm": seconds[f"gcm t={first}"] / seconds["lstm"]})
+    return out
+
+
+def state_bytes_of(state) -> int:
+    """Bytes of a state that is a tensor or a tuple of tensors (the LSTM's (h, c))."""
+    if isinstance(state, torch.Tensor):
+        return state.numel() * state.element_size()
+    return sum(state_bytes_of(s) for s in state)
+
+
+def compile_check(T: int = 200, B: int = 32) -> dict:
+    """Whether ``torch.compile(gcm, fullgraph=True)`` accepts GCM's forward, and if not, where
+    it breaks: the graphs and graph breaks ``torch._dynamo.explain`` finds, with the reason
+    and line of each break."""
+    import torch._dynamo
+
+    torch.manual_seed(0)
+    gcm = GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)))
+    x = torch.randn(B, T, FEATURES)
+    torch._dynamo.reset()
+    try:
+        torch.compile(gcm, fullgraph=True)(x)
+        fullgraph = "accepted"
+    except Exception as e:  # noqa: BLE001 - the reason is the result
+        fullgraph = f"{type(e).__name__}: {str(e).splitlines()[0][:200]}"
+    torch._dynamo.reset()
+    explained = torch._dynamo.explain(gcm)(x)
+    breaks = []
+    for r in explained.break_reasons:
+        frame = r.user_stack[-1] if r.user_stack else None
+        where = f"{Path(frame.filename).name}:{frame.lineno} {frame.line.strip() if frame.line else ''}" if frame else "?"
+        breaks.append({"reason": r.reason.splitlines()[0][:160], "where": where})
+    torch._dynamo.reset()
+    return {"fullgraph": fullgraph, "graphs": explained.graph_count, "graph_breaks": explained.graph_break_count,
+            "breaks": breaks}
 
 
 def dense_vs_sparse(repeats: int, lengths=(50, 200, 1000, 5000)) -> dict:
@@ -282,21 +430,42 @@ def main(argv=None) -> dict:
     result = {
         "step_latency": step_latency(repeats),
         "gcm_vs_lstm": gcm_vs_lstm(repeats),
+        "gcm_vs_lstm_long": gcm_vs_lstm(max(3, repeats // 5), T=1000),
+        "acting": acting(3 if args.quick else 15, lengths=(16, 4096) if args.quick else (16, 4096, 100_000)),
+        "compile": compile_check(),
         "dense_vs_sparse": dense_vs_sparse(repeats, tuple(args.lengths)),
         "config": {"hidden": HIDDEN, "features": FEATURES, "repeats": repeats, "threads": args.threads,
                    "torch": torch.__version__, "python": platform.python_version(),
                    "machine": platform.machine(), "cpu": cpu_name(), "git": git_revision()},
     }
-    s, c = result["step_latency"], result["gcm_vs_lstm"]
-    print("1. step latency, temporal {t-1, t-2}, |z| = 32 (median seconds per step)")
+    s, c, a = result["step_latency"], result["gcm_vs_lstm"], result["acting"]
+    print(f"GCM with the temporal prior {{t-1, t-2}}, |z| = {HIDDEN}, on {cpu_name()}, {args.threads} thread(s)")
+    print("1. step latency, one row (median seconds per step)")
     for name, sec in s["seconds"].items():
         print(f"   {name:<18} {sec * 1e6:9.1f} us")
     print(f"   cached    t=1000 / t=10: {s['cached_ratio_1000_over_10']:.2f}   (target <= 1.5)")
     print(f"   recompute t=1000 / t=10: {s['recompute_ratio_1000_over_10']:.2f}")
-    print("2. forward + backward, B=32, T=200, |z|=32 (GCM in its default form)")
-    print(f"   GCM {c['seconds']['gcm'] * 1e3:.2f} ms, LSTM {c['seconds']['lstm'] * 1e3:.2f} ms, "
-          f"GCM / LSTM = {c['gcm_over_lstm']:.2f}   (target <= 0.5)")
-    print("3. GCM forward over one episode, temporal {t-1, t-2}, in each neighbourhood form")
+    print("2. forward + backward (GCM's fused training pass; unfused: the same layers through autograd)")
+    for r, target in ((c, 0.4), (result["gcm_vs_lstm_long"], 0.25)):
+        t = r["seconds"]
+        print(f"   B={r['B']}, T={r['T']:>4}: GCM {t['gcm'] * 1e3:7.2f} ms, unfused {t['gcm unfused'] * 1e3:7.2f} ms, "
+              f"LSTM {t['lstm'] * 1e3:7.2f} ms;  GCM / LSTM = {r['gcm_over_lstm']:.2f} (target <= {target}), "
+              f"unfused / LSTM = {r['unfused_over_lstm']:.2f}")
+    print(f"3. acting, batch {a['batch']}, autograd off (median per step over {a['steps']} steps)")
+    for name, sec in a["seconds"].items():
+        print(f"   {name:<18} {sec * 1e6:9.1f} us")
+    for k, v in a["growth"].items():
+        print(f"   GCM {k}: {v:.2f}   (target <= 1.2)")
+    print(f"   reference DenseGCM (graph of {a['graph_size']}) / GCM at t={a['lengths'][0]}: "
+          f"{a['reference_over_gcm']:.2f}   (target >= 1.5; beliefs agree to {a['reference_max_difference']:.1e})")
+    print(f"   operators per step: {a['ops_per_step']}; elements written per step: {a['written_per_step']}")
+    print(f"   state bytes: {a['state_bytes']}")
+    k = result["compile"]
+    print(f"4. torch.compile(gcm, fullgraph=True): {k['fullgraph']}")
+    print(f"   torch._dynamo.explain: {k['graphs']} graphs, {k['graph_breaks']} breaks")
+    for b in k["breaks"]:
+        print(f"     {b['where']}: {b['reason']}")
+    print("5. GCM forward over one episode, temporal {t-1, t-2}, in each neighbourhood form")
     for r in result["dense_vs_sparse"]["rows"]:
         print(f"   T={r['T']:>5}  B*T*M={r['entries']:>9}  dense {r['dense'] * 1e3:8.2f} ms  "
               f"sparse {r['sparse'] * 1e3:8.2f} ms  shifted {r['shifted'] * 1e3:8.2f} ms  "

@@ -2,16 +2,16 @@
 
 With fixed look-backs c (the temporal prior), Eq. (3) of the paper for the T new vertices is
 
-    a_t = sum_c  w_c(t) z_{t-c},        z_t^h = tanh(W_1 z_t + b + W_2 a_t) = tanh([z_t | a_t] W^T + b)
+    a_t = sum_c  w_c(t) z_{t-c},        z_t^h = tanh(W_1 z_t + b + W_2 a_t)
 
 with w_c(t) = 1 for a sum (1/|N(o_t)| for a mean) where t - c is a neighbour and 0 where it is
-not (before the episode's start), and W = [W_1 | W_2] the two weight matrices side by side.
-So a layer's forward is: write z and the C shifted slices of the keys into one buffer
-[z | a], one matrix product with W, and the activation. Its backward reads that the other
-way: one product for the gradient of [z | a], the shifted slices of the a-half added back
-onto the keys they came from, and one product for the weights. Autograd would record a
-dozen nodes for this and fill a zero gradient buffer for every shifted slice; here there is
-one node, and every buffer is written once.
+not (before the episode's start). So a layer's forward is: add the C shifted slices of the
+keys into one buffer a (one fused multiply-add each), two matrix products accumulated into
+one output, and the activation. Its backward reads that the other way: the gradients of z
+and of a (two products), the slices of a's gradient added back onto the keys they came from,
+and the weights' gradients (two more). Autograd would record a dozen nodes for this and fill
+a zero gradient buffer for every shifted slice; here there is one node, every buffer is
+contiguous and written once.
 
 tanh is computed as 2 sigmoid(2x) - 1 (the same function, within 2e-7 in float32), which is
 about twice as fast as ``torch.tanh`` on the CPUs we measured (``python -m gcmlite.bench``).
@@ -42,51 +42,66 @@ def _sources(c: int, S: int, T: int):
     return from_new, from_stored
 
 
+def _accumulate(target: Tensor, source: Tensor, weight: Tensor | None) -> None:
+    """target += source * weight, in place (one kernel)."""
+    if weight is None:
+        target.add_(source)
+    else:
+        target.addcmul_(source, weight)
+
+
 class ShiftedGraphConv(torch.autograd.Function):
-    """y = tanh([new | a] W^T + b), a = sum_c shift_c([stored, new]) * weight[..., c]."""
+    """y = tanh(new W_1^T + b + a W_2^T), a = sum_c shift_c([stored, new]) * weight[..., c]."""
 
     @staticmethod
     def forward(ctx, new, stored, root_weight, bias, neighbour_weight, weight, offsets):
         B, T, F = new.shape
         S = stored.shape[1]
-        both = new.new_empty(B, T, 2 * F)  # [z | a]
-        both[..., :F] = new
-        agg = both[..., F:]
-        agg.zero_()
+        agg = new.new_empty(B, T, F)  # a: the first look-back's slice is written, the rest added
         for j, c in enumerate(offsets):
             w = None if weight is None else weight[:, :, j:j + 1]
-            for (d, s, n), source in zip(_sources(c, S, T), (new, stored)):
+            (d, s, n), stored_part = _sources(c, S, T)
+            if j == 0:
+                agg[:, :d].zero_()
                 if n:
-                    src = source[:, s:s + n]
-                    agg[:, d:d + n] += src if w is None else src * w[:, d:d + n]
-        W = torch.cat([root_weight, neighbour_weight], dim=1)  # (H, 2F)
-        # tanh(pre) = 2 sigmoid(2 pre) - 1, with the 2 folded into the matrix product
-        y = torch.addmm(bias, both.view(B * T, 2 * F), W.t(), beta=2, alpha=2).view(B, T, -1)
-        y.sigmoid_().mul_(2).sub_(1)
+                    if w is None:
+                        agg[:, d:].copy_(new[:, s:s + n])
+                    else:
+                        torch.mul(new[:, s:s + n], w[:, d:], out=agg[:, d:])
+            elif n:
+                _accumulate(agg[:, d:d + n], new[:, s:s + n], None if w is None else w[:, d:d + n])
+            d, s, n = stored_part
+            if n:
+                _accumulate(agg[:, d:d + n], stored[:, s:s + n], None if w is None else w[:, d:d + n])
+        if not offsets:
+            agg.zero_()
+        # tanh(pre) = 2 sigmoid(2 pre) - 1, with the 2 folded into the matrix products
+        y = torch.addmm(bias, new.view(B * T, F), root_weight.t(), beta=2, alpha=2)
+        y.addmm_(agg.view(B * T, F), neighbour_weight.t(), alpha=2)
+        y = y.view(B, T, -1).sigmoid_().mul_(2).sub_(1)
         ctx.offsets, ctx.sizes = offsets, (B, T, F, S)
-        ctx.save_for_backward(both, W, weight, y)
+        ctx.save_for_backward(new, agg, root_weight, neighbour_weight, weight, y)
         return y
 
     @staticmethod
     def backward(ctx, grad_y):
-        both, W, weight, y = ctx.saved_tensors
+        new, agg, root_weight, neighbour_weight, weight, y = ctx.saved_tensors
         B, T, F, S = ctx.sizes
         g = torch.ops.aten.tanh_backward(grad_y, y).reshape(B * T, -1)  # d pre = grad_y (1 - y^2)
         grad_new = grad_stored = grad_root = grad_bias = grad_neighbour = None
         if ctx.needs_input_grad[0] or ctx.needs_input_grad[1]:
-            d_both = (g @ W).view(B, T, 2 * F)
-            grad_new = d_both[..., :F]  # a view: the a-half's gradients are added onto it below
+            grad_new = (g @ root_weight).view(B, T, F)  # through W_1 z_t
+            d_agg = (g @ neighbour_weight).view(B, T, F)  # through a_t, then back along the look-backs
             grad_stored = grad_new.new_zeros(B, S, F)
-            d_agg = d_both[..., F:]
             for j, c in enumerate(ctx.offsets):
                 w = None if weight is None else weight[:, :, j:j + 1]
                 for (d, s, n), target in zip(_sources(c, S, T), (grad_new, grad_stored)):
                     if n:
-                        src = d_agg[:, d:d + n]
-                        target[:, s:s + n] += src if w is None else src * w[:, d:d + n]
-        if ctx.needs_input_grad[2] or ctx.needs_input_grad[4]:
-            grad_W = g.t() @ both.view(B * T, 2 * F)  # (H, 2F)
-            grad_root, grad_neighbour = grad_W[:, :F], grad_W[:, F:]
+                        _accumulate(target[:, s:s + n], d_agg[:, d:d + n], None if w is None else w[:, d:d + n])
+        if ctx.needs_input_grad[2]:
+            grad_root = g.t() @ new.view(B * T, F)
+        if ctx.needs_input_grad[4]:
+            grad_neighbour = g.t() @ agg.view(B * T, F)
         if ctx.needs_input_grad[3]:
             grad_bias = g.sum(dim=0)
         return grad_new, grad_stored, grad_root, grad_bias, grad_neighbour, None, None
@@ -98,5 +113,6 @@ def shifted_graph_conv(new: Tensor, stored: Tensor, root_weight: Tensor, bias: T
     ``stored`` (B, S, F) the last stored columns before them, ``weight`` (B, T, C) the weight
     of each look-back (0 where it is not a neighbour, 1/degree for a mean; None: all 1).
     Returns (B, T, H)."""
-    return ShiftedGraphConv.apply(new.contiguous(), stored.contiguous(), root_weight, bias, neighbour_weight,
-                                  weight, tuple(offsets))
+    new = new if new.is_contiguous() else new.contiguous()
+    stored = stored if stored.is_contiguous() else stored.contiguous()
+    return ShiftedGraphConv.apply(new, stored, root_weight, bias, neighbour_weight, weight, tuple(offsets))

@@ -122,11 +122,15 @@ class GCM(nn.Module):
         v, begun = build_vertices(state, x, start, obs=keys)
         neighbours = self.neighbourhoods(v)
         h, cache = x, []
+        fused = isinstance(neighbours, Shifts)
         for h_index, layer in enumerate(self.graph_layers):
             if h_index:
                 keys = stored_then_new(h_index, h)
             cache.append(keys)
-            h = layer(h, keys, neighbours)  # (B, T, hidden)
+            if fused and layer.fusable:  # the stored columns as they are, not sliced from keys
+                h = layer.shifted(h, keys[:, :N] if room is not None else state.z[h_index], neighbours)
+            else:
+                h = layer(h, keys, neighbours)  # (B, T, hidden)
         for layer in self.dense_layers:
             h = torch.tanh(layer(h))
         return h, self._next_state(state, cache, v, begun, room)
@@ -207,8 +211,13 @@ def check_causal(neighbours: Tensor | Edges | Shifts, v: Vertices, name: str) ->
     """Refuse edges outside each new vertex's past within its episode (self-edges allowed)."""
     T, M = v.num_new, v.num_columns
     if isinstance(neighbours, Shifts):  # a look-back of c is in the episode when t >= c
-        c = torch.tensor(neighbours.offsets, device=v.obs.device)
-        bad = (c < 1).any() or (neighbours.valid & (v.new_time[:, :, None] < c)).any()
+        if any(c < 1 for c in neighbours.offsets):
+            bad = True
+        elif neighbours.checked:
+            return
+        else:
+            c = torch.tensor(neighbours.offsets, device=v.obs.device)
+            bad = (neighbours.valid & (v.new_time[:, :, None] < c)).any()
     elif isinstance(neighbours, Edges):
         q_col = M - T + neighbours.query
         ep_key = v.episode[neighbours.batch, neighbours.key]

@@ -204,6 +204,9 @@ class Shifts:
 
     offsets: tuple[int, ...]
     valid: Tensor  # (B, T, C) bool
+    #: True when ``valid`` is causal by construction (the built-in priors: valid only where the
+    #: look-back stays in the episode), so GCM need not check it at every step.
+    checked: bool = False
 
 
 class Vertices:
@@ -253,6 +256,9 @@ class Vertices:
             else:
                 length, start = self._layout
                 T = self.num_new
+                if T == 1:  # an acting step: 0 at an episode's start, else the steps stored
+                    self._new_time = torch.where(start, 0, length[:, None])
+                    return self._new_time
                 steps = torch.arange(T, device=start.device)
                 begun = torch.cummax(torch.where(start, steps, -1), dim=1).values  # (B, T): last start so far
                 self._new_time = torch.where(begun >= 0, steps - begun, length[:, None] + steps)

@@ -115,18 +115,13 @@ def aggregate_shifts(shifts: Shifts, keys: Tensor, num_queries: int, aggregation
     return total
 
 
-def shift_weights(shifts: Shifts, stored: int, aggregation: str, dtype) -> Tensor | None:
+def shift_weights(shifts: Shifts, aggregation: str, dtype) -> Tensor:
     """The weight (B, T, C) of each look-back in a sum or mean over fixed look-backs: 0 where it
-    is not a neighbour, 1 (sum) or 1/degree (mean) where it is. None for a sum in which every
-    look-back that lands on a real column is a neighbour (no episode starts among the new
-    vertices): then nothing needs masking."""
-    T = shifts.valid.shape[1]
+    is not a neighbour, 1 (sum) or 1/degree (mean) where it is."""
+    w = shifts.valid.to(dtype)
     if aggregation == "mean":
-        w = shifts.valid.to(dtype)
-        return w / w.sum(dim=2, keepdim=True).clamp(min=1)
-    c = torch.tensor(shifts.offsets, dtype=torch.long, device=shifts.valid.device)
-    real = torch.arange(T, device=shifts.valid.device)[:, None] >= c - stored  # (T, C): not before column 0
-    return shifts.valid.to(dtype) if bool((~shifts.valid & real).any()) else None
+        w = w / w.sum(dim=2, keepdim=True).clamp(min=1)
+    return w
 
 
 class GraphConv(nn.Module):
@@ -150,18 +145,28 @@ class GraphConv(nn.Module):
         self.neighbour = nn.Linear(in_size, out_size, bias=False)  # W_2^h
         self.activation = activation
 
+    @property
+    def fusable(self) -> bool:
+        """Whether fixed look-backs take the fused path (:meth:`shifted`): a sum or mean with tanh."""
+        return self.aggregation != "max" and self.activation is torch.tanh
+
+    def shifted(self, queries: Tensor, stored: Tensor, shifts: Shifts) -> Tensor:
+        """The layer over fixed look-backs in one fused autograd node (:mod:`gcmlite.fused`):
+        ``queries`` (B, T, in) are the new vertices, ``stored`` (B, N, in) the columns stored
+        before them (only the last max(offsets) are read). The same numbers as ``forward``."""
+        N = stored.shape[1]
+        S = min(N, max(shifts.offsets, default=0))
+        weight = shift_weights(shifts, self.aggregation, queries.dtype)
+        return shifted_graph_conv(queries, stored[:, N - S:], self.root.weight, self.root.bias,
+                                  self.neighbour.weight, weight, shifts.offsets)
+
     def forward(self, queries: Tensor, keys: Tensor, neighbours: Tensor | Edges | Shifts) -> Tensor:
         T = queries.shape[1]
-        if isinstance(neighbours, Shifts) and self.aggregation != "max" and self.activation is torch.tanh:
-            # Fixed look-backs: one fused autograd node (gcmlite.fused). The last T keys are the
-            # new vertices themselves, as GCM passes them: the queries stand for them.
+        if isinstance(neighbours, Shifts) and self.fusable:
+            # The last T keys are the new vertices themselves: the queries stand for them.
             if keys.shape[1] < T or keys.shape[0] != queries.shape[0]:
                 raise ValueError(f"keys {tuple(keys.shape)} must end with the {T} queries {tuple(queries.shape)}")
-            N = keys.shape[1] - T
-            S = min(N, max(neighbours.offsets, default=0))
-            weight = shift_weights(neighbours, N, self.aggregation, queries.dtype)
-            return shifted_graph_conv(queries, keys[:, N - S:N], self.root.weight, self.root.bias,
-                                      self.neighbour.weight, weight, neighbours.offsets)
+            return self.shifted(queries, keys[:, :keys.shape[1] - T], neighbours)
         if isinstance(neighbours, Shifts):
             agg = aggregate_shifts(neighbours, keys, T, self.aggregation)
         elif isinstance(neighbours, Edges):

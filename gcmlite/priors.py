@@ -128,7 +128,7 @@ class EmptyPrior(Prior):
 
     def shifts(self, v: Vertices) -> Shifts:
         """No look-backs at all: the cheapest form, whatever the episode's length."""
-        return Shifts((), torch.zeros(v.obs.shape[0], v.num_new, 0, dtype=torch.bool, device=v.obs.device))
+        return Shifts((), torch.zeros(v.obs.shape[0], v.num_new, 0, dtype=torch.bool, device=v.obs.device), checked=True)
 
 
 class DensePrior(Prior):
@@ -168,6 +168,7 @@ class TemporalPrior(Prior):
                 not isinstance(c, int) or isinstance(c, bool) or c < 1 for c in offsets):
             raise ValueError(f"TemporalPrior offsets must be positive integers; got {offsets!r}")
         self.offsets = tuple(sorted(set(offsets)))
+        self.register_buffer("_offsets", torch.tensor(self.offsets), persistent=False)  # (C,), on the module's device
 
     def sparse(self, v: Vertices) -> Edges:
         M = v.num_columns
@@ -181,8 +182,7 @@ class TemporalPrior(Prior):
         return Edges(b, q, key)
 
     def shifts(self, v: Vertices) -> Shifts:
-        c = torch.tensor(self.offsets, device=v.obs.device)
-        return Shifts(self.offsets, v.new_time[:, :, None] >= c)  # (B, T, C)
+        return Shifts(self.offsets, v.new_time[:, :, None] >= self._offsets, checked=True)  # (B, T, C)
 
     def dense(self, v: Vertices) -> Tensor:
         T = v.num_new
