@@ -50,36 +50,41 @@ def _accumulate(target: Tensor, source: Tensor, weight: Tensor | None) -> None:
         target.addcmul_(source, weight)
 
 
+def _forward(new, stored, root_weight, bias, neighbour_weight, weight, offsets) -> tuple[Tensor, Tensor]:
+    """(y, a): the layer's output (B, T, H) and the aggregate a (B, T, F) it read."""
+    B, T, F = new.shape
+    S = stored.shape[1]
+    agg = new.new_empty(B, T, F)  # a: the first look-back's slice is written, the rest added
+    for j, c in enumerate(offsets):
+        w = None if weight is None else weight[:, :, j:j + 1]
+        (d, s, n), stored_part = _sources(c, S, T)
+        if j == 0:
+            agg[:, :d].zero_()
+            if n:
+                if w is None:
+                    agg[:, d:].copy_(new[:, s:s + n])
+                else:
+                    torch.mul(new[:, s:s + n], w[:, d:], out=agg[:, d:])
+        elif n:
+            _accumulate(agg[:, d:d + n], new[:, s:s + n], None if w is None else w[:, d:d + n])
+        d, s, n = stored_part
+        if n:
+            _accumulate(agg[:, d:d + n], stored[:, s:s + n], None if w is None else w[:, d:d + n])
+    if not offsets:
+        agg.zero_()
+    # tanh(pre) = 2 sigmoid(2 pre) - 1, with the 2 folded into the matrix products
+    y = torch.addmm(bias, new.view(B * T, F), root_weight.t(), beta=2, alpha=2)
+    y.addmm_(agg.view(B * T, F), neighbour_weight.t(), alpha=2)
+    return y.view(B, T, -1).sigmoid_().mul_(2).sub_(1), agg
+
+
 class ShiftedGraphConv(torch.autograd.Function):
     """y = tanh(new W_1^T + b + a W_2^T), a = sum_c shift_c([stored, new]) * weight[..., c]."""
 
     @staticmethod
     def forward(ctx, new, stored, root_weight, bias, neighbour_weight, weight, offsets):
-        B, T, F = new.shape
-        S = stored.shape[1]
-        agg = new.new_empty(B, T, F)  # a: the first look-back's slice is written, the rest added
-        for j, c in enumerate(offsets):
-            w = None if weight is None else weight[:, :, j:j + 1]
-            (d, s, n), stored_part = _sources(c, S, T)
-            if j == 0:
-                agg[:, :d].zero_()
-                if n:
-                    if w is None:
-                        agg[:, d:].copy_(new[:, s:s + n])
-                    else:
-                        torch.mul(new[:, s:s + n], w[:, d:], out=agg[:, d:])
-            elif n:
-                _accumulate(agg[:, d:d + n], new[:, s:s + n], None if w is None else w[:, d:d + n])
-            d, s, n = stored_part
-            if n:
-                _accumulate(agg[:, d:d + n], stored[:, s:s + n], None if w is None else w[:, d:d + n])
-        if not offsets:
-            agg.zero_()
-        # tanh(pre) = 2 sigmoid(2 pre) - 1, with the 2 folded into the matrix products
-        y = torch.addmm(bias, new.view(B * T, F), root_weight.t(), beta=2, alpha=2)
-        y.addmm_(agg.view(B * T, F), neighbour_weight.t(), alpha=2)
-        y = y.view(B, T, -1).sigmoid_().mul_(2).sub_(1)
-        ctx.offsets, ctx.sizes = offsets, (B, T, F, S)
+        y, agg = _forward(new, stored, root_weight, bias, neighbour_weight, weight, offsets)
+        ctx.offsets, ctx.sizes = offsets, (*new.shape, stored.shape[1])
         ctx.save_for_backward(new, agg, root_weight, neighbour_weight, weight, y)
         return y
 
@@ -115,4 +120,6 @@ def shifted_graph_conv(new: Tensor, stored: Tensor, root_weight: Tensor, bias: T
     Returns (B, T, H)."""
     new = new if new.is_contiguous() else new.contiguous()
     stored = stored if stored.is_contiguous() else stored.contiguous()
+    if not torch.is_grad_enabled():  # acting: no graph to record
+        return _forward(new, stored, root_weight, bias, neighbour_weight, weight, tuple(offsets))[0]
     return ShiftedGraphConv.apply(new, stored, root_weight, bias, neighbour_weight, weight, tuple(offsets))

@@ -90,7 +90,7 @@ class GCM(nn.Module):
         prior), each row gets a random noise seed from ``generator`` (default: torch's global
         generator, so ``torch.manual_seed`` fixes it); otherwise no random number is drawn and
         the seeds are 0, so adding a GCM to a program does not change its other random numbers."""
-        p = next(self.parameters())
+        p = self.graph_layers[0].root.weight
         device, dtype = device or p.device, dtype or p.dtype
         z = tuple(torch.zeros(batch_size, 0, f, device=device, dtype=dtype) for f in self._layer_inputs())
         if self.prior.noisy:
@@ -184,7 +184,7 @@ class GCM(nn.Module):
         return out
 
     def _check(self, x: Tensor, state: GraphState | None, start: Tensor | None) -> tuple[GraphState, Tensor]:
-        start = check_segment("GCM", x, self.input_size, start, next(self.parameters()).dtype)
+        start = check_segment("GCM", x, self.input_size, start, self.graph_layers[0].root.weight.dtype)
         B = x.shape[0]
         if state is None:  # every row begins a new episode, in an empty memory
             return self.initial_state(B, x.device, x.dtype), start
