@@ -8,6 +8,7 @@ random batches with random episode starts and a random split into a stored prefi
 - an episode start forgets: from a start on, a row's beliefs are those of that episode alone.
 
 Examples are derandomized, so the suite runs the same cases every time."""
+import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -19,6 +20,7 @@ F, H = 4, 5
 PRIORS = sorted(all_priors(F))
 NOISELESS = [p for p in PRIORS if not all_priors(F)[p].noisy]
 SETTINGS = settings(max_examples=40, deadline=None, derandomize=True)
+PER_PRIOR = settings(max_examples=15, deadline=None, derandomize=True)
 
 
 @st.composite
@@ -46,8 +48,9 @@ def rows(state, B):
     return state[torch.arange(B)]
 
 
-@SETTINGS
-@given(batches(), st.sampled_from(PRIORS), st.sampled_from(["sum", "mean", "max"]), st.sampled_from(["dense", "sparse", "auto"]))
+@pytest.mark.parametrize("prior_name", PRIORS)
+@PER_PRIOR
+@given(batch=batches(), aggregation=st.sampled_from(["sum", "mean", "max"]), form=st.sampled_from(["dense", "sparse", "auto"]))
 def test_stepping_and_stored_segments_equal_the_parallel_pass(batch, prior_name, aggregation, form):
     x, start, split = batch
     x = x.double()
