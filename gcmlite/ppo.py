@@ -134,6 +134,10 @@ class PPOConfig:
     """the KL coefficient adapts towards this KL per update (x1.5 above 2x, x0.5 below 0.5x)"""
     kl_coef_bounds: tuple[float, float] = (1e-3, 1.0)
     """the adaptive KL coefficient stays within these bounds"""
+    kl_stop: float | None = None
+    """end an update's passes early once the KL from the rollout's policy, measured before a
+    gradient step, exceeds this multiple of kl_target (as Spinning Up's and Stable-Baselines3's
+    target_kl do); None: always run all update_epochs"""
     max_grad_norm: float = 0.5
     """gradient clipping by global norm"""
     threads: int = 1
@@ -478,6 +482,8 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
     revision = revision or git_revision()  # of the code that runs, taken before it does
     if config.replay not in REPLAYS:
         raise ValueError(f"unknown replay {config.replay!r}; choose one of {REPLAYS}")
+    if config.kl_stop is not None and not config.kl_stop > 0:
+        raise ValueError(f"kl_stop must be a positive multiple of kl_target, or None; got {config.kl_stop!r}")
     lo, hi = config.kl_coef_bounds
     if not 0 <= lo <= hi:
         raise ValueError(f"kl_coef_bounds must be (low, high) with 0 <= low <= high; got {config.kl_coef_bounds}")
@@ -492,6 +498,7 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
         raise ValueError(f"num_envs={N} must be a multiple of num_minibatches={config.num_minibatches}")
     iterations = math.ceil(config.total_steps / (N * T))
     kl_coef = config.kl_coef
+    kl_limit = math.inf if config.kl_stop is None else config.kl_stop * config.kl_target
 
     carry = Carry.begin(agent, vec, config.seed)
     rows, t0, steps, recent = [], time.perf_counter(), 0, []
@@ -512,7 +519,7 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
         seq = {k: b[k].transpose(0, 1) for k in ("action", "logp", "logits", "value")}  # (N, T, ...)
         adv, ret = advantages.T, returns.T  # (N, T)
         envs_per_batch = N // config.num_minibatches
-        stats = []
+        stats, epochs = [], 0
         for epoch in range(config.update_epochs):
             order = torch.randperm(N, generator=sampler)
             for first in range(0, N, envs_per_batch):
@@ -522,7 +529,13 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
                 col = columns[idx]  # (n, T)
                 logits = logits.gather(1, col[..., None].expand(-1, -1, logits.shape[-1]))  # (n, T, A)
                 value = value.gather(1, col)  # (n, T)
-                stats.append(_ppo_loss(agent, optimizer, config, kl_coef, logits, value, idx, seq, adv, ret))
+                stats.append(_ppo_loss(agent, optimizer, config, kl_coef, logits, value, idx, seq, adv, ret,
+                                       kl_limit))
+                if stats[-1]["stopped"]:
+                    break
+            if stats[-1]["stopped"]:  # the policy moved far enough for this update
+                break
+            epochs += 1  # passes completed
         kl = float(np.mean([s["kl"] for s in stats[-config.num_minibatches:]]))
         if kl > 2.0 * config.kl_target:  # RLlib's adaptive KL coefficient, kept within bounds
             kl_coef = min(max(kl_coef * 1.5, lo), hi)
@@ -534,7 +547,7 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
                "mean_return": float(np.mean([r for r, _ in finished])) if finished else None,
                "return_100": float(np.mean(recent)) if recent else None,
                "mean_length": float(np.mean([n for _, n in finished])) if finished else None,
-               "kl": kl, "kl_coef": kl_coef, "first_ratio_error": stats[0]["ratio_error"],
+               "kl": kl, "kl_coef": kl_coef, "epochs": epochs, "first_ratio_error": stats[0]["ratio_error"],
                **{k: float(np.mean([s[k] for s in stats])) for k in ("policy_loss", "value_loss", "entropy")},
                "seconds": time.perf_counter() - t0}
         rows.append(row)
@@ -556,7 +569,7 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
 
 #: What the harness did before these options existed: a results file without a field ran so.
 LEGACY = {"obs_norm": False, "reward_norm": False, "ortho_init": False, "replay": "segment",
-          "anneal_lr": False, "kl_coef_bounds": (0.0, math.inf)}
+          "anneal_lr": False, "kl_coef_bounds": (0.0, math.inf), "kl_stop": None}
 
 
 def config_of(result: dict) -> PPOConfig:
@@ -632,8 +645,9 @@ def play_episode(agent: Agent, env, seed: int = 0, greedy: bool = False, forget:
     return out
 
 
-def _ppo_loss(agent, optimizer, config, kl_coef, logits, value, idx, seq, adv, ret) -> dict:
-    """One gradient step on a minibatch of environments; returns its statistics."""
+def _ppo_loss(agent, optimizer, config, kl_coef, logits, value, idx, seq, adv, ret, kl_limit=math.inf) -> dict:
+    """One gradient step on a minibatch of environments; returns its statistics. If the KL
+    from the rollout's policy already exceeds ``kl_limit``, no step is taken ("stopped")."""
     logp_all = torch.log_softmax(logits, -1)  # (n, T, A)
     logp = logp_all.gather(-1, seq["action"][idx][..., None])[..., 0]  # (n, T)
     ratio = torch.exp(logp - seq["logp"][idx])
@@ -646,13 +660,15 @@ def _ppo_loss(agent, optimizer, config, kl_coef, logits, value, idx, seq, adv, r
     old_logp_all = torch.log_softmax(seq["logits"][idx], -1)
     kl = (old_logp_all.exp() * (old_logp_all - logp_all)).sum(-1).mean()  # KL(old || new)
     entropy = -(logp_all.exp() * logp_all).sum(-1).mean()
-    loss = policy_loss + config.vf_coef * value_loss + kl_coef * kl - config.ent_coef * entropy
-    optimizer.zero_grad()
-    loss.backward()
-    nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm)
-    optimizer.step()
+    stopped = kl.item() > kl_limit
+    if not stopped:
+        loss = policy_loss + config.vf_coef * value_loss + kl_coef * kl - config.ent_coef * entropy
+        optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm)
+        optimizer.step()
     return {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(), "entropy": entropy.item(),
-            "kl": kl.item(), "ratio_error": (ratio.detach() - 1).abs().max().item()}
+            "kl": kl.item(), "ratio_error": (ratio.detach() - 1).abs().max().item(), "stopped": stopped}
 
 
 def _progress(total: int, config: PPOConfig):

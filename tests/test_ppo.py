@@ -366,3 +366,16 @@ def test_play_episode_can_forget():
     with torch.no_grad():
         logits, _, _ = agent(torch.as_tensor(remembered["obs"])[:, None])
     assert not np.array_equal(logits[:, 0].argmax(-1).numpy(), remembered["actions"])  # memory changed something
+
+
+def test_kl_stop_ends_an_update_once_the_policy_has_moved_enough():
+    """With a limit below any step's KL, each update takes its first step (the KL before it is
+    0: the rollout's own policy) and stops at the second; without one it runs every pass."""
+    small = {**SMALL, "update_epochs": 5, "num_minibatches": 1}
+    stopped = train(PPOConfig(memory="gcm", seed=0, kl_stop=1e-9, **small))["metrics"]
+    assert all(r["epochs"] == 1 for r in stopped)
+    full = train(PPOConfig(memory="gcm", seed=0, **small))["metrics"]
+    assert all(r["epochs"] == 5 for r in full)
+    assert stopped[0]["kl"] > 0 and full[0]["kl"] > stopped[0]["kl"]
+    with pytest.raises(ValueError, match="kl_stop"):
+        train(PPOConfig(memory="mlp", kl_stop=0.0, **SMALL))
