@@ -2,6 +2,7 @@
 
     GCMLITE_SCALE=book python -m gcmlite.experiments cartpole       # writes data/cartpole/*.json
     GCMLITE_SCALE=book python -m gcmlite.experiments cartpole_value # data/cartpole_value/*.json
+    GCMLITE_SCALE=book python -m gcmlite.experiments cartpole_stability  # data/cartpole_stability/<variant>/
     GCMLITE_SCALE=book python -m gcmlite.experiments concentration  # data/concentration/n*/*.json
     GCMLITE_SCALE=book python -m gcmlite.experiments navigation     # data/navigation/z*/*.json
 
@@ -35,7 +36,8 @@ from .navigation import NAVIGATION as NAVIGATION_ID
 from .ppo import LEGACY, PPOConfig, train
 
 __all__ = ["scale", "base_config", "PAPER_PPO", "RLLIB_DEFAULTS", "CARTPOLE", "cartpole_runs",
-           "HARNESS_VARIANTS", "CARTPOLE_HARNESS", "cartpole_harness_runs", "CARTPOLE_VALUE", "cartpole_value_runs",
+           "HARNESS_VARIANTS", "CARTPOLE_HARNESS", "cartpole_harness_runs",
+           "STABILITY_VARIANTS", "STABILITY_RUNS", "CARTPOLE_STABILITY", "cartpole_stability_runs", "CARTPOLE_VALUE", "cartpole_value_runs",
            "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs",
            "NAVIGATION", "NAVIGATION_MODELS", "navigation_runs", "run_all", "load_runs", "confidence_band",
            "steps_to_reach", "stability", "DATA"]
@@ -146,6 +148,44 @@ def cartpole_harness_runs(scale_name: str | None = None, base: PPOConfig | None 
             for v in s["variants"] for m in s["models"] for seed in s["seeds"]]
 
 
+#: What holds a solved stateless CartPole? After first reaching 195, book-scale runs fall back
+#: below 190 for a share of their iterations (Chapter 7). Candidate changes to the harness, each
+#: tried on the runs that fell furthest (``STABILITY_RUNS``), and the harness's own ceiling: an
+#: MLP that sees CartPole's full state (gymnasium's CartPole-v0, 200 steps), trained alike.
+#: Every variant names the PPOConfig fields it sets (kl_stop=None: the defaults the runs of
+#: data/cartpole were made with). One folder per variant (data/cartpole_stability/<variant>).
+FULL_CARTPOLE = "CartPole-v0"
+STABILITY_VARIANTS = {
+    "ceiling": {"kl_stop": None},
+    "lr5e-4": {"kl_stop": None, "learning_rate": 5e-4},
+    "kl_stop": {"kl_stop": 1.5},
+    "kl_stop_episode": {"kl_stop": 1.5, "replay": "episode"},
+}
+#: (label, seed) of the runs each variant retrains; "mlp_full" is the MLP on the full state.
+STABILITY_RUNS = {"ceiling": (("mlp_full", 0), ("mlp_full", 1), ("mlp_full", 2)),
+                  **{v: (("gcm", 5), ("lstm", 1), ("gru", 0), ("mlp_full", 1))
+                     for v in ("lr5e-4", "kl_stop", "kl_stop_episode")}}
+CARTPOLE_STABILITY = {"quick": {"variants": ("kl_stop",), "runs": (("gcm", 5),), "total_steps": 20_000},
+                      "book": {"variants": tuple(STABILITY_VARIANTS), "total_steps": 300_000},
+                      "paper": {"variants": tuple(STABILITY_VARIANTS), "total_steps": 2_000_000}}
+
+
+def cartpole_stability_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
+    """The stability probes of stateless CartPole (``STABILITY_VARIANTS``)."""
+    name = scale_name or scale()
+    s = CARTPOLE_STABILITY[name]
+    base = base or base_config("cartpole", name)
+    configs = []
+    for v in s["variants"]:
+        for run_label, seed in s.get("runs", STABILITY_RUNS[v]):
+            memory, env = ("mlp", FULL_CARTPOLE) if run_label == "mlp_full" else (run_label, base.env_id)
+            configs.append(replace(base, **STABILITY_VARIANTS[v], memory=memory, env_id=env, seed=seed,
+                                   total_steps=s["total_steps"], progress=False,
+                                   extra={"experiment": "cartpole_stability", "scale": name, "label": run_label,
+                                          "subdir": v}))
+    return configs
+
+
 #: A sensitivity run of stateless CartPole: the models that missed 195 on some seed, trained
 #: again with the paper's value-loss coefficient (1e-5) instead of gcmlite's 0.5.
 CARTPOLE_VALUE = {
@@ -242,6 +282,7 @@ def navigation_runs(scale_name: str | None = None, base: PPOConfig | None = None
 
 
 EXPERIMENTS = {"cartpole": cartpole_runs, "cartpole_harness": cartpole_harness_runs,
+               "cartpole_stability": cartpole_stability_runs,
                "cartpole_value": cartpole_value_runs, "concentration": concentration_runs,
                "navigation": navigation_runs}
 

@@ -70,3 +70,16 @@ def test_the_paper_scale_trains_with_the_papers_settings():
     book = ex.cartpole_runs("book")[0]
     assert book.learning_rate == ex.PPOConfig().learning_rate and book.obs_norm
     assert {c.replay for c in ex.concentration_runs("book") + ex.navigation_runs("quick")} == {"episode"}
+
+
+def test_stability_probes_retrain_the_worst_runs_and_a_fully_observed_ceiling():
+    runs = ex.cartpole_stability_runs("book")
+    paths = {str(ex.run_path(c, ex.DATA).relative_to(ex.DATA)): c for c in runs}
+    assert len(paths) == 3 + 3 * 4
+    ceiling = [c for c in runs if c.extra["subdir"] == "ceiling"]
+    assert {(c.memory, c.env_id, c.seed) for c in ceiling} == {("mlp", "CartPole-v0", s) for s in (0, 1, 2)}
+    for c in runs:  # every variant differs from the defaults only in the fields it names
+        fields = ex.STABILITY_VARIANTS[c.extra["subdir"]]
+        assert all(getattr(c, k) == v for k, v in fields.items())
+        assert c.env_id == ("CartPole-v0" if ex.label(c) == "mlp_full" else "gcmlite/StatelessCartPole-v0")
+    assert paths["kl_stop_episode/lstm_seed1.json"].replay == "episode"
