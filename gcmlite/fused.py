@@ -63,6 +63,8 @@ def _forward(new, stored, root_weight, bias, neighbour_weight, weight, offsets) 
             if n:
                 if w is None:
                     agg[:, d:].copy_(new[:, s:s + n])
+                elif torch.compiler.is_compiling():  # Dynamo refuses out= views; the same numbers
+                    agg[:, d:] = new[:, s:s + n] * w[:, d:]
                 else:
                     torch.mul(new[:, s:s + n], w[:, d:], out=agg[:, d:])
         elif n:
