@@ -438,8 +438,15 @@ def main(argv=None) -> dict:
                    "torch": torch.__version__, "python": platform.python_version(),
                    "machine": platform.machine(), "cpu": cpu_name(), "git": git_revision()},
     }
+    report(result)
+    return _write(result, args.out)
+
+
+def report(result: dict) -> None:
+    """Print the core benchmark's results (a dict from ``main``, or its JSON file, read back)."""
+    cfg = result["config"]
     s, c, a = result["step_latency"], result["gcm_vs_lstm"], result["acting"]
-    print(f"GCM with the temporal prior {{t-1, t-2}}, |z| = {HIDDEN}, on {cpu_name()}, {args.threads} thread(s)")
+    print(f"GCM with the temporal prior {{t-1, t-2}}, |z| = {cfg['hidden']}, on {cfg['cpu']}, {cfg['threads']} thread(s)")
     print("1. step latency, one row (median seconds per step)")
     for name, sec in s["seconds"].items():
         print(f"   {name:<18} {sec * 1e6:9.1f} us")
@@ -471,8 +478,7 @@ def main(argv=None) -> dict:
               f"sparse {r['sparse'] * 1e3:8.2f} ms  shifted {r['shifted'] * 1e3:8.2f} ms  "
               f"dense/sparse {r['dense_over_sparse']:6.2f}")
     print(f"   form='auto': shifted for temporal priors; for other bounded priors sparse from "
-          f"B*T*M >= {SPARSE_FROM}, dense below")
-    return _write(result, args.out)
+          f"B*T*M >= {result['dense_vs_sparse']['sparse_from']}, dense below")
 
 
 def _provenance(args) -> dict:
