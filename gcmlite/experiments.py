@@ -157,12 +157,14 @@ def cartpole_harness_runs(scale_name: str | None = None, base: PPOConfig | None 
 FULL_CARTPOLE = "CartPole-v0"
 STABILITY_VARIANTS = {
     "ceiling": {"kl_stop": None},
+    "defaults": {"kl_stop": None},  # the same runs again, under this revision's code: the baseline
     "lr5e-4": {"kl_stop": None, "learning_rate": 5e-4},
     "kl_stop": {"kl_stop": 1.5},
     "kl_stop_episode": {"kl_stop": 1.5, "replay": "episode"},
 }
 #: (label, seed) of the runs each variant retrains; "mlp_full" is the MLP on the full state.
 STABILITY_RUNS = {"ceiling": (("mlp_full", 0), ("mlp_full", 1), ("mlp_full", 2)),
+                  "defaults": (("gcm", 5), ("lstm", 1), ("gru", 0)),
                   **{v: (("gcm", 5), ("lstm", 1), ("gru", 0), ("mlp_full", 1))
                      for v in ("lr5e-4", "kl_stop", "kl_stop_episode")}}
 CARTPOLE_STABILITY = {"quick": {"variants": ("kl_stop",), "runs": (("gcm", 5),), "total_steps": 20_000},
