@@ -14,6 +14,7 @@ parse:
   myst_enable_extensions: [dollarmath, amsmath]
 
 sphinx:
+  extra_extensions: [sphinx.ext.autodoc, sphinx.ext.napoleon]  # the API reference (book/api.md)
   config:
     html_show_copyright: false
     suppress_warnings: ["mystnb.unknown_mime_type"]

@@ -12,3 +12,4 @@ chapters:
   - file: book/chapters/09_navigation
   - file: book/chapters/10_reading_memory_graphs
   - file: book/chapters/11_why_gcm_is_cheap
+  - file: book/api

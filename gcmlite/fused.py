@@ -4,8 +4,8 @@ With fixed look-backs c (the temporal prior), Eq. (3) of the paper for the T new
 
     a_t = sum_c  w_c(t) z_{t-c},        z_t^h = tanh(W_1 z_t + b + W_2 a_t)
 
-with w_c(t) = 1 for a sum (1/|N(o_t)| for a mean) where t - c is a neighbour and 0 where it is
-not (before the episode's start). So a layer's forward is: add the C shifted slices of the
+with w_c(t) = 1 for a sum (1 over the degree ``|N(o_t)|`` for a mean) where t - c is a
+neighbour and 0 where it is not (before the episode's start). So a layer's forward is: add the C shifted slices of the
 keys into one buffer a (one fused multiply-add each), two matrix products accumulated into
 one output, and the activation. Its backward reads that the other way: the gradients of z
 and of a (two products), the slices of a's gradient added back onto the keys they came from,

@@ -41,8 +41,8 @@ class GCM(nn.Module):
     """Graph convolutional memory.
 
     Args:
-        input_size: |o|, the observation size F.
-        hidden_size: |z|, the width of every graph layer; the belief has this size.
+        input_size: the observation size F (``|o|`` in the paper).
+        hidden_size: ``|z|``, the width of every graph layer; the belief has this size.
         prior: a :class:`~gcmlite.priors.Prior` (combine several with ``|``); the default is
             the temporal prior {t-1}.
         num_layers: l, the number of layers of the GNN (2 in the paper).
@@ -203,7 +203,7 @@ class GCM(nn.Module):
         return state, start
 
     def _layer_inputs(self) -> list[int]:
-        """The input size of each graph layer: |o|, then |z|."""
+        """The input size of each graph layer: ``|o|``, then ``|z|``."""
         return [self.input_size] + [self.hidden_size] * (len(self.graph_layers) - 1)
 
 

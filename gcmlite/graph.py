@@ -17,7 +17,7 @@ a segment is then a concatenation along time for every row at once, and ending a
 is just a shorter ``length``.
 
 Edges are not stored in the state: a vertex's edges are only read when it is inserted, so
-keeping them would make the state grow with |E| (quadratically for a dense prior) and buy
+keeping them would make the state grow with ``|E|`` (quadratically for a dense prior) and buy
 nothing. :meth:`gcmlite.GCM.edges` recomputes them exactly, the learned prior included,
 because its noise is a function of (episode, step), not of a running random stream.
 """

@@ -8,7 +8,7 @@ The neighbourhood N(o_t) arrives in one of three forms that give the same number
 - dense: a (B, T, M) tensor, entry [b, t, i] = 1 when vertex i is a neighbour of new vertex t
   (or the learned prior's straight-through weight); aggregation is a masked matrix product,
   fast when T * M is small;
-- sparse: an :class:`~gcmlite.graph.Edges` list; aggregation gathers the |E| neighbour rows and
+- sparse: an :class:`~gcmlite.graph.Edges` list; aggregation gathers the ``|E|`` neighbour rows and
   adds them up with ``index_add`` / ``scatter_reduce``, fast for long episodes and bounded priors;
 - shifted: a :class:`~gcmlite.graph.Shifts` (fixed look-backs, the temporal prior); aggregation
   adds shifted slices of the keys, the cheapest of the three when it applies.
@@ -128,8 +128,8 @@ class GraphConv(nn.Module):
     """One 1-GNN layer (Eq. 3): root weights W_1, b and neighbourhood weights W_2.
 
     Args:
-        in_size: |z^{h-1}|, the input feature size.
-        out_size: |z^h|, the output feature size.
+        in_size: ``|z^{h-1}|``, the input feature size.
+        out_size: ``|z^h|``, the output feature size.
         aggregation: ``"sum"``, ``"mean"`` or ``"max"`` over the neighbourhood.
         activation: sigma; ``torch.tanh`` as in the paper.
 

@@ -80,7 +80,7 @@ class LearnedPrior(Prior):
     scores every earlier vertex of the episode; K Gumbel draws pick 1..K neighbours.
 
     Args:
-        hidden_size: width of phi's hidden layer (the paper uses |z|).
+        hidden_size: width of phi's hidden layer (the paper uses ``|z|``).
         k: K, the number of draws (the paper uses 5); must be >= 1. K may exceed the number
             of earlier vertices: draws are with replacement, so a vertex with p earlier
             vertices gets at most min(K, p) distinct neighbours (and the first vertex none).

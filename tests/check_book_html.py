@@ -1,4 +1,5 @@
-"""Check the built book: every chapter page exists, shows its figures, and holds no error.
+"""Check the built book: every chapter page exists, shows its figures, and holds no error; the
+API reference page documents the core.
 
 Run by `make test` after the book build: python tests/check_book_html.py _build/html
 """
@@ -26,9 +27,17 @@ def main(html_dir: str) -> None:
             problems.append(f"{page.name}: {images} figures shown, but the notebook draws {expected}")
         if "Traceback (most recent call last)" in text:
             problems.append(f"{page.name}: an error traceback is in the page")
+    api = html / "book" / "api.html"
+    documented = ("gcmlite.GCM.forward", "gcmlite.GraphState", "gcmlite.priors.TemporalPrior",
+                  "gcmlite.learned.LearnedPrior", "gcmlite.fused.shifted_graph_conv")
+    if not api.exists():
+        problems.append(f"{api} was not built")
+    else:
+        text = api.read_text()
+        problems += [f"api.html: {name} is not documented" for name in documented if f'id="{name}"' not in text]
     if problems:
         sys.exit("book check failed:\n  " + "\n  ".join(problems))
-    print(f"book check: every chapter page built, with its figures")
+    print(f"book check: every chapter page built, with its figures; the API reference documents the core")
 
 
 if __name__ == "__main__":
