@@ -127,10 +127,9 @@ class GCM(nn.Module):
             if h_index:
                 keys = stored_then_new(h_index, h)
             cache.append(keys)
-            if fused and layer.fusable:  # the stored columns as they are, not sliced from keys
-                h = layer.shifted(h, keys[:, :N] if room is not None else state.z[h_index], neighbours)
-            else:
-                h = layer(h, keys, neighbours)  # (B, T, hidden)
+            # (B, T, hidden); the fused path gets the stored columns as they are, not sliced from keys
+            stored = (keys[:, :N] if room is not None else state.z[h_index]) if fused and layer.fusable else None
+            h = layer(h, keys, neighbours, stored=stored)
         for layer in self.dense_layers:
             h = torch.tanh(layer(h))
         return h, self._next_state(state, cache, v, begun, room)

@@ -160,13 +160,16 @@ class GraphConv(nn.Module):
         return shifted_graph_conv(queries, stored[:, N - S:], self.root.weight, self.root.bias,
                                   self.neighbour.weight, weight, shifts.offsets)
 
-    def forward(self, queries: Tensor, keys: Tensor, neighbours: Tensor | Edges | Shifts) -> Tensor:
+    def forward(self, queries: Tensor, keys: Tensor, neighbours: Tensor | Edges | Shifts,
+                stored: Tensor | None = None) -> Tensor:
+        """``stored``: with fixed look-backs, the stored columns before the queries as the caller
+        holds them (GCM passes its state's), so the fused path need not slice them from keys."""
         T = queries.shape[1]
         if isinstance(neighbours, Shifts) and self.fusable:
             # The last T keys are the new vertices themselves: the queries stand for them.
             if keys.shape[1] < T or keys.shape[0] != queries.shape[0]:
                 raise ValueError(f"keys {tuple(keys.shape)} must end with the {T} queries {tuple(queries.shape)}")
-            return self.shifted(queries, keys[:, :keys.shape[1] - T], neighbours)
+            return self.shifted(queries, keys[:, :keys.shape[1] - T] if stored is None else stored, neighbours)
         if isinstance(neighbours, Shifts):
             agg = aggregate_shifts(neighbours, keys, T, self.aggregation)
         elif isinstance(neighbours, Edges):

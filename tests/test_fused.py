@@ -101,3 +101,15 @@ def test_the_gcm_training_pass_is_the_unfused_one(dtype):
     torch.testing.assert_close(results[0][0], results[1][0], **TOLERANCE[dtype])
     for ga, gb in zip(results[0][1], results[1][1]):
         torch.testing.assert_close(ga, gb, **tolerance)
+
+
+def test_forward_hooks_see_the_fused_layers():
+    """GCM calls its graph layers as modules, so hooks on them fire on the fused path too."""
+    gcm = g.GCM(4, 8, g.TemporalPrior((1, 2)))
+    seen = []
+    gcm.graph_layers[0].register_forward_hook(lambda module, inputs, out: seen.append(out.shape))
+    gcm(torch.randn(2, 5, 4))
+    with torch.inference_mode():
+        _, s = gcm(torch.randn(2, 3, 4))
+        gcm(torch.randn(2, 1, 4), s)
+    assert seen == [(2, 5, 8), (2, 3, 8), (2, 1, 8)]
