@@ -91,11 +91,8 @@ def work(fn, *args, **kwargs) -> Work:
 
 
 def state_bytes(state) -> int:
-    """Bytes held by a memory state (a GCM's :class:`GraphState` or a baseline's state)."""
-    if not is_dataclass(state) or isinstance(state, type):  # GraphState and the baselines' states are dataclasses
-        raise TypeError(f"state_bytes needs a memory state (GraphState or a baseline's state); "
-                        f"got {type(state).__name__}")
-
+    """Bytes held by a memory state: a GCM's :class:`GraphState`, a baseline's state, or a
+    tensor or tuple of tensors (``torch.nn.LSTM``'s ``(h, c)``)."""
     def size(value) -> int:
         if isinstance(value, torch.Tensor):
             return value.numel() * value.element_size()
@@ -103,6 +100,11 @@ def state_bytes(state) -> int:
             return sum(size(v) for v in value)
         raise TypeError(f"state field of type {type(value).__name__} is not a tensor")
 
+    if isinstance(state, (torch.Tensor, tuple, list)):
+        return size(state)
+    if not is_dataclass(state) or isinstance(state, type):  # GraphState and the baselines' states are dataclasses
+        raise TypeError(f"state_bytes needs a memory state (GraphState, a baseline's state, or tensors); "
+                        f"got {type(state).__name__}")
     return sum(size(getattr(state, f.name)) for f in fields(state))
 
 
@@ -261,7 +263,7 @@ def acting(repeats: int, batch: int = 8, lengths=(16, 4096, 100_000), steps: int
         grown = gcm(xs[1], state)[1]
         per_vertex = sum(z[:, -1:].numel() * z.element_size() for z in grown.z) // batch
         memory = {f"gcm t={t}": state_bytes(bases[t]) for t in lengths}
-        memory.update({"lstm": state_bytes_of(lstm_setup()), f"reference": state_bytes_of(ref_state),
+        memory.update({"lstm": state_bytes(lstm_setup()), "reference": state_bytes(ref_state),
                        "gcm per step per row": per_vertex})
     first = lengths[0]
     out.update({"seconds": seconds, "state_bytes": memory,
@@ -271,13 +273,6 @@ def acting(repeats: int, batch: int = 8, lengths=(16, 4096, 100_000), steps: int
                 "reference_over_gcm": seconds[f"reference t={first}"] / seconds[f"gcm t={first}"],
                 "gcm_over_lstm": seconds[f"gcm t={first}"] / seconds["lstm"]})
     return out
-
-
-def state_bytes_of(state) -> int:
-    """Bytes of a state that is a tensor or a tuple of tensors (the LSTM's (h, c))."""
-    if isinstance(state, torch.Tensor):
-        return state.numel() * state.element_size()
-    return sum(state_bytes_of(s) for s in state)
 
 
 def compile_check(T: int = 200, B: int = 32) -> dict:

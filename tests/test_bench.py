@@ -99,6 +99,8 @@ def test_state_bytes_counts_every_tensor_of_a_state():
     gcm = GCM(4, 32, TemporalPrior((1, 2)))
     grown = bench.state_bytes(_stored(gcm, 100)) - bench.state_bytes(_stored(gcm, 10))
     assert grown == 90 * (4 + 32) * 4  # each vertex keeps o_i and z_i^1
+    _, hc = torch.nn.LSTM(4, 32, batch_first=True)(torch.randn(3, 5, 4))
+    assert bench.state_bytes(hc) == 2 * 3 * 32 * 4  # torch's (h, c) tuple
 
 
 def test_state_bytes_of_a_bounded_memory_stops_growing():
