@@ -5,9 +5,9 @@ With fixed look-backs c (the temporal prior), Eq. (3) of the paper for the T new
     a_t = sum_c  w_c(t) z_{t-c},        z_t^h = tanh(W_1 z_t + b + W_2 a_t)
 
 with w_c(t) = 1 for a sum (1 over the degree ``|N(o_t)|`` for a mean) where t - c is a
-neighbour and 0 where it is not (before the episode's start). So a layer's forward is: add the C shifted slices of the
-keys into one buffer a (one fused multiply-add each), two matrix products accumulated into
-one output, and the activation. Its backward reads that the other way: the gradients of z
+neighbour and 0 where it is not (before the episode's start). So a layer's forward is: add
+the C shifted slices of the keys into one buffer a (one fused multiply-add each), two matrix
+products accumulated into one output, and the activation. Its backward reads that the other way: the gradients of z
 and of a (two products), the slices of a's gradient added back onto the keys they came from,
 and the weights' gradients (two more). Autograd would record a dozen nodes for this and fill
 a zero gradient buffer for every shifted slice; here there is one node, every buffer is
@@ -30,7 +30,13 @@ __all__ = ["shifted_graph_conv", "fast_tanh"]
 
 def fast_tanh(x: Tensor) -> Tensor:
     """tanh(x) as 2 sigmoid(2x) - 1."""
-    return torch.sigmoid(x * 2).mul_(2).sub_(1)
+    return _tanh_of_half(x * 2)
+
+
+def _tanh_of_half(doubled: Tensor) -> Tensor:
+    """tanh(doubled / 2), in place: 2 sigmoid(doubled) - 1. The layer hands it 2 pre, the 2
+    folded into its matrix products, so the activation costs no extra pass."""
+    return doubled.sigmoid_().mul_(2).sub_(1)
 
 
 def _sources(c: int, S: int, T: int):
@@ -77,7 +83,7 @@ def _forward(new, stored, root_weight, bias, neighbour_weight, weight, offsets) 
     # tanh(pre) = 2 sigmoid(2 pre) - 1, with the 2 folded into the matrix products
     y = torch.addmm(bias, new.view(B * T, F), root_weight.t(), beta=2, alpha=2)
     y.addmm_(agg.view(B * T, F), neighbour_weight.t(), alpha=2)
-    return y.view(B, T, -1).sigmoid_().mul_(2).sub_(1), agg
+    return _tanh_of_half(y.view(B, T, -1)), agg
 
 
 class ShiftedGraphConv(torch.autograd.Function):
