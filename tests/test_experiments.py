@@ -76,7 +76,7 @@ def test_the_paper_scale_trains_with_the_papers_settings():
 def test_stability_probes_retrain_the_worst_runs_and_a_fully_observed_ceiling():
     runs = ex.cartpole_stability_runs("book")
     paths = {str(ex.run_path(c, ex.DATA).relative_to(ex.DATA)): c for c in runs}
-    assert len(paths) == 3 + 3 + 3 * 4
+    assert len(paths) == 3 + 3 + 5 * 4
     ceiling = [c for c in runs if c.extra["subdir"] == "ceiling"]
     assert {(c.memory, c.env_id, c.seed) for c in ceiling} == {("mlp", "CartPole-v0", s) for s in (0, 1, 2)}
     for c in runs:  # every variant differs from the defaults only in the fields it names

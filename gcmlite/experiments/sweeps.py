@@ -137,12 +137,14 @@ STABILITY_VARIANTS = {
     "lr5e-4": {"kl_stop": None, "learning_rate": 5e-4},
     "kl_stop": {"kl_stop": 1.5},
     "kl_stop_episode": {"kl_stop": 1.5, "replay": "episode"},
+    "clip0.2": {"kl_stop": None, "clip_coef": 0.2},  # CleanRL's and SB3's clip
+    "batch512": {"kl_stop": None, "num_envs": 16, "update_epochs": 10},  # 2x the data, 1/4 the reuse
 }
 #: (label, seed) of the runs each variant retrains; "mlp_full" is the MLP on the full state.
 STABILITY_RUNS = {"ceiling": (("mlp_full", 0), ("mlp_full", 1), ("mlp_full", 2)),
                   "defaults": (("gcm", 5), ("lstm", 1), ("gru", 0)),
                   **{v: (("gcm", 5), ("lstm", 1), ("gru", 0), ("mlp_full", 1))
-                     for v in ("lr5e-4", "kl_stop", "kl_stop_episode")}}
+                     for v in ("lr5e-4", "kl_stop", "kl_stop_episode", "clip0.2", "batch512")}}
 CARTPOLE_STABILITY = {"quick": {"variants": ("kl_stop",), "runs": (("gcm", 5),), "total_steps": 20_000},
                       "book": {"variants": tuple(STABILITY_VARIANTS), "total_steps": 300_000},
                       "paper": {"variants": tuple(STABILITY_VARIANTS), "total_steps": 2_000_000}}
