@@ -386,3 +386,28 @@ def test_on_iteration_sees_every_row_as_it_is_recorded():
     result = train(PPOConfig(memory="mlp", seed=0, **SMALL), on_iteration=seen.append)
     assert [r["iteration"] for r in seen] == [0, 1, 2]
     assert seen == result["metrics"]
+
+
+def test_learned_obs_lets_the_learned_prior_read_the_observation():
+    import gcmlite as g
+    from gcmlite.core.graph import build_vertices
+    from gcmlite.rl import make_memory
+
+    size = 6
+    for memory, config in (("gcml", {}), ("gcm", {"gcm_prior": "temporal+learned"})):
+        blind = make_memory(PPOConfig(memory=memory, **config), size)
+        seeing = make_memory(PPOConfig(memory=memory, learned_obs=True, **config), size)
+        learned = [m for m in (blind.prior, seeing.prior) for m in m.modules() if isinstance(m, g.LearnedPrior)]
+        assert [p.obs_size for p in learned] == [None, size]
+    # Shuffled observations leave a blind prior's edges alone and move a seeing prior's.
+    torch.manual_seed(0)
+    x = torch.randn(1, 30, size)
+    shuffled = x[:, torch.randperm(30)]
+    start = torch.zeros(1, 30, dtype=torch.bool)
+    start[:, 0] = True
+    for obs, same in ((False, True), (True, False)):
+        prior = make_memory(PPOConfig(memory="gcml", learned_obs=obs), size).prior
+        state = g.GCM(size, 4).initial_state(1)
+        a = prior.dense(build_vertices(state, x, start)[0])
+        b = prior.dense(build_vertices(state, shuffled, start)[0])
+        assert torch.equal(a != 0, b != 0) == same

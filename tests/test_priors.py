@@ -154,12 +154,34 @@ def test_prior_options_are_checked():
 def test_spatial_distances_are_exact_on_long_episodes():
     """Pairs at the radius stay linked however long the episode (no matmul rounding)."""
     steps = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
-    walk = 3.0 + 0.2 * torch.cumsum(steps[torch.randint(0, 4, (60,), generator=torch.Generator().manual_seed(0))], 0)
+    cells = torch.cumsum(steps[torch.randint(0, 4, (60,), generator=torch.Generator().manual_seed(0))], 0)
+    walk = 3.0 + 0.2 * cells  # a lattice walk of 0.2 m steps, each point rounded to float32
     mask = g.SpatialPrior(0.2, slice(0, 2)).dense(vertices(walk))[0]
-    exact = (walk[:, None] - walk[None]).norm(dim=-1) <= 0.2
+    exact = (cells[:, None] - cells[None]).norm(dim=-1) <= 1  # the lattice's own distances, in cells
     assert torch.equal(mask, exact.tril(-1))
 
 
 def test_vertex_prior_rejects_fractional_indices():
     with pytest.raises(ValueError, match="must be integers; got dtype torch.float32"):
         neighbours(g.VertexPrior(lambda V: torch.tensor([0.7]) if len(V) > 1 else []), EPISODE)
+
+
+def test_spatial_links_pairs_at_exactly_the_radius_whatever_the_float_rounding():
+    # A walk of 0.25 m steps at multiples of 30 degrees, stored in float32 as the navigation
+    # world stores positions: consecutive points are exactly 0.25 m apart, and two steps on
+    # the same heading exactly 0.5 m, but float32 rounding puts some distances just above.
+    import math
+
+    import numpy as np
+    rng = np.random.default_rng(0)
+    heading = np.repeat(rng.integers(12, size=100), 2) * math.radians(30)  # every heading twice
+    xy = np.cumsum(0.25 * np.stack([np.cos(heading), np.sin(heading)], -1), axis=0) + [3.7, -5.1]
+    x = torch.tensor(xy, dtype=torch.float32)
+    gaps = (x[1:] - x[:-1]).norm(dim=-1)
+    assert (gaps > 0.25).any()  # the rounding this test is about happens
+    near = neighbours(g.SpatialPrior(0.25, slice(0, 2)), x)
+    assert all(t - 1 in near[t] for t in range(1, len(x)))
+    far = neighbours(g.SpatialPrior(0.5, slice(0, 2)), x)
+    assert all(t - 2 in far[t] for t in range(3, len(x), 2))  # t-2, t-1, t on one heading
+    # and a pair clearly beyond the radius stays unlinked
+    assert neighbours(g.SpatialPrior(0.2499, slice(0, 2)), x)[1] == []

@@ -199,6 +199,11 @@ class TemporalPrior(Prior):
 class SpatialPrior(Prior):
     """Eq. (8): N(o_t) = {i : ||p(o_i) - p(o_t)||_2 <= c, 0 < i < t}.
 
+    Distances within a few float roundings of c count as c (8 machine epsilons of
+    c + |p(o_i)| + |p(o_t)|, largest coordinates): positions rounded to float32 still link at
+    exactly the radius. The slack covers the rounding of the positions, not drift that a world
+    accumulates by integrating steps in low precision.
+
     Args:
         radius: c, in the units of the position.
         position: p, which features of an observation are its position: an index, a slice, a
@@ -221,7 +226,13 @@ class SpatialPrior(Prior):
         # Exact distances: cdist's default switches to a faster matmul formula past 25 points,
         # whose rounding flips pairs that lie near the radius.
         d = torch.cdist(p[:, -v.num_new:], p, compute_mode="donot_use_mm_for_euclid_dist")  # (B, T, M)
-        return (d <= self.radius) & v.candidates()
+        # Pairs at the radius link whatever the rounding of their positions: a world that steps
+        # 0.25 m stores positions rounded to float32, and such a step then measures a few
+        # roundings (eps * |p|) above or below 0.25. The slack depends on the pair alone.
+        size = p.abs().amax(-1) if p.shape[-1] else p.new_zeros(p.shape[:-1])  # (B, M)
+        eps = torch.finfo(d.dtype).eps if d.is_floating_point() else 0.0
+        slack = 8 * eps * (self.radius + size[:, -v.num_new:, None] + size[:, None, :])  # (B, T, M)
+        return (d <= self.radius + slack) & v.candidates()
 
     def extra_repr(self) -> str:
         return f"radius={self.radius}"

@@ -15,9 +15,10 @@ from ..memories import DNC, GRU, LSTM, MLP, GTrXL
 from .config import MEMORY_MODELS, PRIORS, PPOConfig, config_of
 
 
-def make_prior(config: PPOConfig, layout: dict[str, slice] | None = None):
+def make_prior(config: PPOConfig, layout: dict[str, slice] | None = None, obs_size: int | None = None):
     """The union of the priors named in ``config.gcm_prior``; ``layout`` names the parts of the
-    observation (the environment's ``layout``), which the identity and spatial priors read."""
+    observation (the environment's ``layout``), which the identity and spatial priors read;
+    ``obs_size`` is the observation's size, which a learned prior with ``learned_obs`` reads."""
     def part(name):
         if layout is None or name not in layout:
             raise ValueError(f"prior {config.gcm_prior!r} reads the observation part {name!r}, which the "
@@ -38,7 +39,7 @@ def make_prior(config: PPOConfig, layout: dict[str, slice] | None = None):
         elif name == "spatial":
             priors.append(SpatialPrior(config.spatial_radius, part("position")))
         elif name == "learned":
-            priors.append(LearnedPrior(config.hidden_size, k=config.learned_k))
+            priors.append(learned_prior(config, obs_size))
         else:
             raise ValueError(f"unknown prior {name!r} in gcm_prior={config.gcm_prior!r}; choose from {PRIORS}")
     prior = priors[0]
@@ -47,11 +48,19 @@ def make_prior(config: PPOConfig, layout: dict[str, slice] | None = None):
     return prior
 
 
+def learned_prior(config: PPOConfig, obs_size: int | None) -> LearnedPrior:
+    """The learned prior of ``config``: phi over positional encodings, and over the
+    observations too when ``config.learned_obs``."""
+    if config.learned_obs and obs_size is None:
+        raise ValueError("learned_obs=True needs the observation size (make_prior's obs_size)")
+    return LearnedPrior(config.hidden_size, k=config.learned_k, obs_size=obs_size if config.learned_obs else None)
+
+
 def make_memory(config: PPOConfig, obs_size: int, layout: dict[str, slice] | None = None) -> nn.Module:
     """The memory model named by ``config.memory``, with hidden size |z|."""
     h = config.hidden_size
     if config.memory in ("gcm", "gcml"):
-        prior = LearnedPrior(h, k=config.learned_k) if config.memory == "gcml" else make_prior(config, layout)
+        prior = learned_prior(config, obs_size) if config.memory == "gcml" else make_prior(config, layout, obs_size)
         return GCM(obs_size, h, prior, num_graph_layers=config.gcm_graph_layers, aggregation=config.gcm_aggregation)
     models = {"mlp": MLP, "lstm": LSTM, "gru": GRU, "gtrxl": GTrXL, "dnc": DNC}
     if config.memory not in models:

@@ -43,6 +43,9 @@ class PPOConfig:
     """aggregation of GCM's graph layers"""
     learned_k: int = 5
     """K of the learned prior ("gcml", or "learned" in gcm_prior)"""
+    learned_obs: bool = False
+    """the learned prior's phi also reads the two observations, so edges can depend on what was
+    seen; False: positional encodings only, as the paper's Eq. (10)"""
     seed: int = 0
     """seeds the environments, the networks and the action sampling"""
     total_steps: int = 300_000
