@@ -504,3 +504,29 @@ def test_bench_measures_every_way_of_stepping():
 def test_encode_each_wants_eval_mode():
     with pytest.raises(RuntimeError, match="eval mode"):
         BetaVAE().train().encode_each(torch.zeros(2, 32, 32))
+
+
+def test_revisit_cost_charges_forward_steps_that_find_nothing_new():
+    env = env_at([1.5, 1.0], 0.0, revisit_cost=0.01)
+    turn = [LEFT] * 6  # half a turn
+    actions = [FORWARD] + turn + [FORWARD, FORWARD] + [LEFT] * 3
+    rewards = [env.step(a)[1] for a in actions]
+    # new ground pays; turning is free; back onto the start, then onto new ground west of it
+    assert rewards == [0.01] + [0.0] * 6 + [-0.01, 0.01] + [0.0] * 3
+    env = env_at([0.55, 1.0], math.pi, revisit_cost=0.01)  # facing the west wall, 0.3 m from it
+    assert env.step(FORWARD)[1] == -0.01  # a bump is a forward step that finds nothing new
+    with pytest.raises(ValueError, match="revisit_cost must be >= 0"):
+        NavigationEnv([room()], observation="depth", revisit_cost=-0.01)
+
+
+def test_feel_bumps_adds_what_the_agent_felt_to_the_observation():
+    plain = env_at([0.55, 1.0], math.pi, observation="latent")
+    assert "bumped" not in plain.layout and plain.observation_space.shape == (72,)
+    env = env_at([0.55, 1.0], math.pi, observation="latent", feel_bumps=True)
+    assert env.layout["bumped"] == slice(72, 73) and env.observation_space.shape == (73,)
+    assert env.layout["latent"] == NavigationEnv.OBS["latent"]
+    felt = [env.step(a)[0][72] for a in (FORWARD, FORWARD, LEFT, RIGHT, RIGHT)]
+    assert felt == [1.0, 1.0, 0.0, 0.0, 0.0]
+    check_env(env.unwrapped, skip_render_check=True)
+    with pytest.raises(ValueError, match="feel_bumps needs latent observations"):
+        NavigationEnv([room()], observation="depth", feel_bumps=True)

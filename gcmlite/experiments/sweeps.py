@@ -261,7 +261,37 @@ def navigation_runs(scale_name: str | None = None, base: PPOConfig | None = None
             for z in s["sizes"] for m in s["models"] for seed in s["seeds"]]
 
 
+#: "places": navigation in a world where memory pays (Chapter 9). In the paper's world an agent
+#: with no memory scores 59% of what a player with perfect memory scores (data/floors/
+#: navigation.json); here a forward step that finds nothing new, onto ground already paid for or
+#: into a wall, costs REVISIT_COST, and the agent feels its bumps (a reactive policy avoids
+#: walls without memory). Camera, VAE, actions and position are the paper's.
+REVISIT_COST = 0.01
+PLACES_WORLD = {"revisit_cost": REVISIT_COST, "feel_bumps": True}
+PLACES_MODELS = {**NAVIGATION_MODELS,
+                 "gcm_learned": {"memory": "gcm", "gcm_prior": "learned", "learned_obs": True},  # phi reads o_i, o_t
+                 "gcm_learned_time": {"memory": "gcm", "gcm_prior": "learned"}}  # the paper's Eq. (10)
+PLACES_CORE = ("gcm_spatial", "gcm_temporal", "gcm_learned", "mlp", "lstm")
+PLACES = {
+    "quick": {"runs": {16: ("gcm_spatial", "gcm_empty")}, "seeds": (0,), "total_steps": 100_000},
+    "book": {"runs": {32: tuple(m for m in PLACES_MODELS if m not in ("gru", "dnc")), 16: PLACES_CORE,
+                      8: PLACES_CORE}, "seeds": (0, 1, 2), "total_steps": 500_000},
+    "paper": {"runs": {z: tuple(PLACES_MODELS) for z in (8, 16, 32)}, "seeds": (0, 1, 2), "total_steps": 10_000_000},
+}
+
+
+def places_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
+    """The PPO configurations of navigation in the "places" world (one folder per |z|)."""
+    name = scale_name or scale()
+    s = PLACES[name]
+    base = base or base_config("navigation", name, env_id=NAVIGATION_ID, gcm_aggregation="mean",
+                               spatial_radius=NAV_RADIUS, env_kwargs=dict(PLACES_WORLD))
+    return [replace(base, **PLACES_MODELS[m], hidden_size=z, seed=seed, total_steps=s["total_steps"],
+                    progress=False, extra={"experiment": "places", "scale": name, "label": m, "subdir": f"z{z}"})
+            for z, models in s["runs"].items() for m in models for seed in s["seeds"]]
+
+
 EXPERIMENTS = {"cartpole": cartpole_runs, "cartpole_harness": cartpole_harness_runs,
                "cartpole_stability": cartpole_stability_runs,
                "cartpole_value": cartpole_value_runs, "concentration": concentration_runs,
-               "navigation": navigation_runs}
+               "navigation": navigation_runs, "places": places_runs}

@@ -29,7 +29,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["Concentration", "CONCENTRATION", "EPISODE_LENGTH", "obs_layout", "RememberingPlayer", "LEFT", "RIGHT", "FLIP"]
+__all__ = ["Concentration", "CONCENTRATION", "EPISODE_LENGTH", "obs_layout", "RememberingPlayer", "SweepingPlayer", "LEFT", "RIGHT", "FLIP"]
 
 CONCENTRATION = "gcmlite/Concentration-v0"
 
@@ -174,3 +174,35 @@ class RememberingPlayer:
         if target == pointer:
             return FLIP
         return LEFT if target < pointer else RIGHT
+
+
+class SweepingPlayer:
+    """A player with no memory: the best we could write that acts on the current observation
+    alone. It flips the card under the pointer whenever that card is face down, and otherwise
+    walks: away from the first card of the attempt it sees (a mismatch shows that card beside
+    the second, so it does not try the same two again), on in the direction of its last move,
+    or, after a flip, left or right at random; it turns at the ends of the row.
+    ``act(obs)`` returns the next action."""
+
+    def __init__(self, num_cards: int, seed: int = 0):
+        self.n, self.layout = num_cards, obs_layout(num_cards)
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs: np.ndarray) -> int:
+        L = self.layout
+        pointer = int(obs[L["pointer_index"]].argmax())
+        if not obs[L["pointer_value"]].any():
+            return FLIP
+        first = int(obs[L["flipped_index"]].argmax()) if obs[L["flipped_index"]].any() else None
+        last = int(obs[L["action"]].argmax()) if obs[L["action"]].any() else FLIP
+        if first is not None and first != pointer:
+            direction = RIGHT if first < pointer else LEFT
+        elif last in (LEFT, RIGHT):
+            direction = last
+        else:
+            direction = int(self.rng.integers(2))
+        if pointer == 0:
+            return RIGHT
+        if pointer == self.n - 1:
+            return LEFT
+        return direction

@@ -80,6 +80,12 @@ class NavigationEnv(gymnasium.Env):
         encoder_threads: torch threads for the encoder's call on one image (restored after it);
             None keeps torch's setting. One is fastest for so small a call, and on a busy machine
             more can be a hundred times slower (threads that wait for each other).
+        revisit_cost: charged (as a negative reward) for each forward action that reaches no
+            new area: a step onto ground already paid for, or into a wall. 0 (the default) is
+            the paper's reward; with a cost, walking where it has been costs what new ground pays.
+        feel_bumps: add the part "bumped" to the (latent) observation: 1 when the last forward
+            action was stopped by a wall, else 0. Depth is clipped at 0.5 m, so without it a
+            wall at arm's length looks like one a step away.
     """
 
     metadata = {"render_modes": []}
@@ -90,9 +96,14 @@ class NavigationEnv(gymnasium.Env):
 
     def __init__(self, plans=None, observation: str = "latent", encoder=None,
                  episode_steps: int = EPISODE_STEPS, agent_radius: float = AGENT_RADIUS,
-                 area_radius: float = AREA_RADIUS, vae_path=None, encoder_threads: int | None = 1):
+                 area_radius: float = AREA_RADIUS, vae_path=None, encoder_threads: int | None = 1,
+                 revisit_cost: float = 0.0, feel_bumps: bool = False):
         if observation not in ("latent", "depth"):
             raise ValueError(f"unknown observation {observation!r}; choose 'latent' or 'depth'")
+        if not revisit_cost >= 0:
+            raise ValueError(f"revisit_cost must be >= 0; got {revisit_cost!r}")
+        if feel_bumps and observation != "latent":
+            raise ValueError("feel_bumps needs latent observations (it adds a part to the vector)")
         if not isinstance(episode_steps, (int, np.integer)) or episode_steps < 1:
             raise ValueError(f"episode_steps must be a positive integer; got {episode_steps!r}")
         plans = plan_names("train") if plans is None else [plans] if isinstance(plans, (str, FloorPlan)) else plans
@@ -102,6 +113,7 @@ class NavigationEnv(gymnasium.Env):
         self.observation, self.episode_steps = observation, int(episode_steps)
         self.agent_radius, self.area_radius = float(agent_radius), float(area_radius)
         self.encoder_threads = encoder_threads
+        self.revisit_cost, self.feel_bumps = float(revisit_cost), bool(feel_bumps)
         self.action_space = spaces.Discrete(3)
         if observation == "depth":
             self.layout = None
@@ -109,11 +121,19 @@ class NavigationEnv(gymnasium.Env):
             self.encoder = self._encode = None
         else:
             self.layout = dict(self.OBS)
+            if self.feel_bumps:
+                self.layout["bumped"] = slice(self.OBS_SIZE, self.OBS_SIZE + 1)
+            size = max(part.stop for part in self.layout.values())
             reach = max(math.hypot(*p.size) for p in self.plans)  # no plan lets the agent get farther
-            high = np.full(self.OBS_SIZE, LATENT_BOUND, dtype=np.float32)
-            high[self.OBS["heading"]], high[self.OBS["position"]], high[self.OBS["action"]] = 1.0, reach, 1.0
+            high = np.full(size, LATENT_BOUND, dtype=np.float32)
+            for part in ("heading", "action", "bumped"):
+                if part in self.layout:
+                    high[self.layout[part]] = 1.0
+            high[self.layout["position"]] = reach
             low = -high
-            low[self.OBS["action"]] = 0.0
+            for part in ("action", "bumped"):
+                if part in self.layout:
+                    low[self.layout[part]] = 0.0
             self.observation_space = spaces.Box(low, high, dtype=np.float32)
             self.encoder = encoder if encoder is not None else load_vae(vae_path)
             self._encode = self._make_encoder(self.encoder, encoder_threads)
@@ -162,6 +182,7 @@ class NavigationEnv(gymnasium.Env):
         self.xy, self.heading = np.array(xy, dtype=np.float64), float(heading) % (2 * math.pi)
         self.start_xy, self.start_heading = self.xy.copy(), self.heading
         self.last_action: int | None = None
+        self.collided = False
         self.steps = 0
         self.paid = np.empty((self.episode_steps + 1, 2))  # (K, 2) the points paid for so far
         self.paid[0], self.num_paid = self.xy, 1
@@ -183,8 +204,11 @@ class NavigationEnv(gymnasium.Env):
                 self.xy = target
             else:
                 collided = True
-        reward = AREA_REWARD if self._explore() else 0.0
-        self.last_action = action
+        if self._explore():
+            reward = AREA_REWARD
+        else:
+            reward = -self.revisit_cost if action == FORWARD and self.revisit_cost else 0.0
+        self.last_action, self.collided = action, collided
         self.steps += 1
         truncated = self.steps >= self.episode_steps
         return self._observation(), reward, False, truncated, self._info(collided)
@@ -215,13 +239,15 @@ class NavigationEnv(gymnasium.Env):
         image = self.depth()  # (32, 32)
         if self.observation == "depth":
             return image
-        obs = np.zeros(self.OBS_SIZE, dtype=np.float32)
+        obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         turned = self.heading - self.start_heading
         obs[self.OBS["heading"]] = math.sin(turned), math.cos(turned)
         dx, dy = self.xy - self.start_xy
         c, s = math.cos(self.start_heading), math.sin(self.start_heading)
         obs[self.OBS["position"]] = c * dx + s * dy, -s * dx + c * dy  # ahead, left of the start heading
         obs[self.OBS["action"].start + (0 if self.last_action is None else self.last_action + 1)] = 1.0
+        if self.feel_bumps:
+            obs[self.layout["bumped"]] = float(self.collided)
         if self._pending is not None:  # the vector env fills in the latent, with the other envs' images
             self._pending.append((obs, image))
             return obs

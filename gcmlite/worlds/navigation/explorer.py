@@ -1,9 +1,10 @@
-"""Players that need no training: random walks (the VAE's training images) and a scripted
-explorer with a map, with and without its memory of places."""
+"""Players that need no training: random walks (the VAE's training images), a reactive player
+with no memory at all, and a scripted explorer with a map, with and without its memory of places."""
 from __future__ import annotations
 
 import numpy as np
 
+from .camera import MAX_DEPTH, MIN_DEPTH
 from .env import FORWARD, LEFT, RIGHT, STEP, TURN, NavigationEnv
 from .plans import CELL
 from .vae import IMAGE_SIZE
@@ -27,6 +28,39 @@ def random_walk_images(num: int, seed: int = 0, plans=None, episode_steps: int =
         if truncated:
             obs, _ = env.reset()
     return images
+
+
+# -- a reactive player: what no memory at all can do ------------------------------------------
+class ReactivePlayer:
+    """A player with no memory: it acts on what it sees and feels now, the way a memoryless
+    policy must.
+
+    It reads the horizon row of the depth image (the wall's planar depth in each column,
+    clipped to [0.5, 5] m, as the agent sees it) and whether its last step bumped into a
+    wall. With probability ``turn_prob`` it turns left or right at random; otherwise it walks
+    forward while the two centre columns are clear beyond ``clear`` metres and its last step
+    did not bump, and else turns towards the more open half of the image.
+    """
+
+    def __init__(self, clear: float = 0.6, turn_prob: float = 0.15, seed: int = 0):
+        if not clear > 0 or not 0 <= turn_prob <= 1:
+            raise ValueError(f"ReactivePlayer needs clear > 0 and 0 <= turn_prob <= 1; got {clear}, {turn_prob}")
+        self.clear, self.turn_prob = float(clear), float(turn_prob)
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, env) -> int:
+        world = getattr(env, "unwrapped", env)
+        if not isinstance(world, NavigationEnv):
+            raise TypeError(f"ReactivePlayer plays a NavigationEnv; got {type(world).__name__}")
+        if world.plan is None:
+            raise RuntimeError("reset the environment before asking the player to act")
+        depth = MIN_DEPTH + world.depth()[IMAGE_SIZE // 2 - 1] * (MAX_DEPTH - MIN_DEPTH)  # (32,) metres
+        if self.rng.random() < self.turn_prob:
+            return int(self.rng.integers(2))  # LEFT or RIGHT
+        half = len(depth) // 2
+        if depth[half - 1:half + 1].min() > self.clear and not world.collided:
+            return FORWARD
+        return LEFT if depth[:half].sum() > depth[half:].sum() else RIGHT
 
 
 # -- a scripted explorer: what a memory of places is worth ----------------------------------
@@ -131,15 +165,40 @@ class ExplorerPlayer:
         return dist
 
 
+class RandomPlayer:
+    """Uniformly random actions: the floor of every measure."""
+
+    def __init__(self, seed: int = 0):
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, env) -> int:
+        return int(self.rng.integers(3))
+
+
+def play(env, make_player, num_episodes: int = 10, seed: int = 0) -> dict[str, np.ndarray]:
+    """Play ``num_episodes`` episodes (env seeds seed, seed + 1, ...), each with a fresh
+    ``make_player(episode_seed)``, whose ``act(env)`` returns the next action. Returns arrays
+    (num_episodes,): "return", "new" (areas paid for), "wasted" (forward steps that reached
+    nothing new: onto ground already paid for, or into a wall) and "bumps" (into a wall)."""
+    world = getattr(env, "unwrapped", env)
+    out = {k: [] for k in ("return", "new", "wasted", "bumps")}
+    for g in range(num_episodes):
+        player = make_player(seed + g)
+        env.reset(seed=seed + g)
+        total, new, wasted, bumps, done = 0.0, 0, 0, 0, False
+        while not done:
+            action = player.act(env)
+            paid = world.num_paid
+            _, reward, terminated, truncated, info = env.step(action)
+            found = world.num_paid > paid
+            total, done = total + float(reward), terminated or truncated
+            new, bumps = new + found, bumps + bool(info["collided"])
+            wasted += action == FORWARD and not found
+        for k, v in zip(out, (total, new, wasted, bumps)):
+            out[k].append(v)
+    return {k: np.array(v) for k, v in out.items()}
+
+
 def play_explorer(env, remember: bool = True, num_episodes: int = 10, seed: int = 0, horizon: int = 8) -> np.ndarray:
     """Returns of ``num_episodes`` episodes (env seeds seed, seed + 1, ...) of an :class:`ExplorerPlayer`."""
-    returns = []
-    for g in range(num_episodes):
-        player = ExplorerPlayer(remember, horizon, seed=seed + g)
-        env.reset(seed=seed + g)
-        total, done = 0.0, False
-        while not done:
-            _, reward, terminated, truncated, _ = env.step(player.act(env))
-            total, done = total + float(reward), terminated or truncated
-        returns.append(total)
-    return np.array(returns)
+    return play(env, lambda s: ExplorerPlayer(remember, horizon, seed=s), num_episodes, seed)["return"]

@@ -1,0 +1,77 @@
+"""Floors and ceilings: the memoryless and perfect-memory players of every experiment."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from gcmlite.experiments import floors
+from gcmlite.worlds.concentration import FLIP, RIGHT, SweepingPlayer, obs_layout
+from gcmlite.worlds.navigation import FORWARD, FloorPlan, NavigationEnv, ReactivePlayer
+
+ROOM = "\n".join(["#" * 16] + ["#" + "." * 14 + "#"] * 10 + ["#" * 16])
+
+
+def test_gap_closed():
+    assert floors.gap_closed(0.5, 0.2, 0.8) == pytest.approx(0.5)
+    assert floors.gap_closed(0.2, 0.2, 0.8) == 0.0 and floors.gap_closed(0.8, 0.2, 0.8) == 1.0
+    with pytest.raises(ValueError, match="ceiling"):
+        floors.gap_closed(0.5, 0.8, 0.8)
+
+
+def test_sweeping_player_flips_face_down_cards_and_walks_away_from_a_mismatch():
+    n, L = 8, obs_layout(8)
+    obs = np.zeros(L["action"].stop, np.float32)
+    obs[L["pointer_index"].start + 3] = 1.0
+    player = SweepingPlayer(n, seed=0)
+    assert player.act(obs) == FLIP  # face down under the pointer
+    obs[L["pointer_value"].start + 1] = 1.0  # face up: the second card of a mismatch ...
+    obs[L["flipped_index"].start + 2] = 1.0  # ... beside the first, left of it
+    obs[L["flipped_value"].start + 0] = 1.0
+    assert all(SweepingPlayer(n, seed=s).act(obs) == RIGHT for s in range(20))
+    # It keeps nothing between steps but its random generator.
+    assert set(vars(player)) == {"n", "layout", "rng"}
+
+
+def test_reactive_player_walks_while_clear_and_turns_at_walls_and_bumps():
+    plan = FloorPlan.parse(ROOM, "room")
+    env = NavigationEnv([plan], observation="depth")
+    player = ReactivePlayer(clear=0.6, turn_prob=0.0)
+    env.reset(seed=0, options={"plan": "room", "position": [1.0, 1.5], "heading": 0.0})
+    assert player.act(env) == FORWARD  # 2.75 m of floor ahead
+    env.reset(seed=0, options={"plan": "room", "position": [0.55, 1.5], "heading": math.pi})
+    assert player.act(env) != FORWARD  # the west wall 0.3 m ahead
+    env.reset(seed=0, options={"plan": "room", "position": [1.0, 1.5], "heading": 0.0})
+    env.collided = True  # as after a step that bumped
+    assert player.act(env) != FORWARD
+    with pytest.raises(ValueError, match="turn_prob"):
+        ReactivePlayer(turn_prob=1.5)
+
+
+def test_floors_lie_below_ceilings_and_are_written_with_their_provenance(tmp_path, monkeypatch):
+    monkeypatch.setattr(floors, "TUNE_EPISODES", 1)
+    monkeypatch.setattr(floors, "REACTIVE_GRID", {"clear": (0.6,), "turn_prob": (0.1, 0.2)})
+    floors.main(["cartpole", "concentration", "navigation", "--episodes", "3", "--out", str(tmp_path)])
+    cart = json.loads((tmp_path / "cartpole.json").read_text())
+    assert cart["git"] and cart["cpu"] and cart["seed"] == floors.SEED
+    p = cart["players"]
+    assert p["random"]["mean"] < p["perfect"]["mean"] and p["memoryless"]["mean"] < p["perfect"]["mean"]
+    assert len(p["perfect"]["returns"]) == 3
+    conc = json.loads((tmp_path / "concentration.json").read_text())
+    assert set(conc) >= {"n8", "n10", "n12"}
+    assert all(conc[n]["players"]["perfect"]["mean"] > conc[n]["players"]["memoryless"]["mean"] for n in ("n8", "n10"))
+    nav = json.loads((tmp_path / "navigation.json").read_text())
+    paper, places = nav["navigation"]["players"], nav["places"]["players"]
+    assert nav["places"]["revisit_cost"] == floors.PLACES_WORLD["revisit_cost"] > 0
+    # the same episodes under two rewards: the same areas found, charged only in "places"
+    assert paper["perfect"]["new"] == places["perfect"]["new"]
+    c = floors.PLACES_WORLD["revisit_cost"]
+    expected = 0.01 * places["perfect"]["new"] - c * places["perfect"]["wasted"]
+    assert places["perfect"]["mean"] == pytest.approx(expected)
+    assert set(nav["cost_scan"]) == {str(c) for c in floors.COST_SCAN}
+
+
+def test_a_missing_floors_file_names_the_command(tmp_path, monkeypatch):
+    monkeypatch.setattr(floors, "DATA", tmp_path)
+    with pytest.raises(FileNotFoundError, match="python -m gcmlite.experiments.floors cartpole"):
+        floors.load_floors("cartpole")
