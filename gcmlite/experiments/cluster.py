@@ -219,6 +219,11 @@ def estimate_table(experiments: list[str] | None = None, data: str | Path = DATA
     rows = ["| experiment | runs | env steps per run | book-scale files measured | runs of an unmeasured model "
             "| core-hours | days on 2 cores |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for name in experiments or sorted(EXPERIMENTS):
+        if not any(Path(data, name).rglob("*.json")):  # nothing to measure a speed from yet
+            runs = EXPERIMENTS[name]("paper")
+            steps = ", ".join(f"{s:,}" for s in sorted({c.total_steps for c in runs}))
+            rows.append(f"| {name} | {len(runs)} | {steps} | 0 | {len(runs)} | not measured yet | |")
+            continue
         e = estimate(name, data)
         steps = ", ".join(f"{s:,}" for s in sorted(e["steps"]))
         rows.append(f"| {name} | {e['runs']} | {steps} | {e['files']} | {e['unmeasured']} | {e['core_hours']:,.0f} "
