@@ -75,3 +75,13 @@ def test_a_missing_floors_file_names_the_command(tmp_path, monkeypatch):
     monkeypatch.setattr(floors, "DATA", tmp_path)
     with pytest.raises(FileNotFoundError, match="python -m gcmlite.experiments.floors cartpole"):
         floors.load_floors("cartpole")
+
+
+def test_the_command_runs_every_experiment_by_default_and_refuses_unknown_ones(tmp_path, monkeypatch):
+    ran = []
+    monkeypatch.setattr(floors, "FLOORS", {"a": lambda n: ran.append("a") or {"players": {}},
+                                           "b": lambda n: ran.append("b") or {"players": {}}})
+    floors.main(["--out", str(tmp_path)])
+    assert ran == ["a", "b"] and (tmp_path / "b.json").exists()
+    with pytest.raises(SystemExit):
+        floors.main(["c", "--out", str(tmp_path)])

@@ -5,6 +5,8 @@
     GCMLITE_SCALE=book python -m gcmlite.experiments cartpole_stability  # data/cartpole_stability/<variant>/
     GCMLITE_SCALE=book python -m gcmlite.experiments concentration  # data/concentration/n*/*.json
     GCMLITE_SCALE=book python -m gcmlite.experiments navigation     # data/navigation/z*/*.json
+    GCMLITE_SCALE=book python -m gcmlite.experiments places         # data/places/z*/*.json
+    python -m gcmlite.experiments.floors                            # data/floors/<experiment>.json
 
 Scales (``GCMLITE_SCALE``, default ``quick``):
 
@@ -19,23 +21,25 @@ Every run writes one JSON file with its config, the git revision and per-iterati
 
 Modules: ``sweeps`` (each experiment's runs at each scale, and the paper's settings),
 ``runner`` (running a sweep, resumably, and its command line), ``summaries`` (what the
-chapters read from the results files).
+chapters read from the results files), ``floors`` (each task's floor and ceiling players).
 """
 from ..provenance import DATA
 from .runner import load_runs, main, run_all, run_path
 from .summaries import confidence_band, curve, stability, steps_to_reach
 from .sweeps import (CARTPOLE, CARTPOLE_HARNESS, CARTPOLE_STABILITY, CARTPOLE_VALUE, CONCENTRATION,
                      CONCENTRATION_MODELS, EXPERIMENTS, FULL_CARTPOLE, HARNESS_VARIANTS, NAV_RADIUS, NAVIGATION,
-                     NAVIGATION_MODELS, PAPER_PPO, PAPER_VF_COEF, REPLAY, RLLIB_DEFAULTS, SCALES, STABILITY_RUNS,
+                     NAVIGATION_MODELS, PAPER_PPO, PAPER_VF_COEF, PLACES, PLACES_MODELS, PLACES_WORLD, REPLAY,
+                     REVISIT_COST, RLLIB_DEFAULTS, SCALES, STABILITY_RUNS,
                      STABILITY_VARIANTS, base_config, cartpole_harness_runs, cartpole_runs, cartpole_stability_runs,
-                     cartpole_value_runs, concentration_runs, label, navigation_runs, scale)
+                     cartpole_value_runs, concentration_runs, label, navigation_runs, places_runs, scale)
 
 __all__ = ["scale", "base_config", "PAPER_PPO", "RLLIB_DEFAULTS", "CARTPOLE", "cartpole_runs",
            "HARNESS_VARIANTS", "CARTPOLE_HARNESS", "cartpole_harness_runs", "FULL_CARTPOLE", "REPLAY",
            "STABILITY_VARIANTS", "STABILITY_RUNS", "CARTPOLE_STABILITY", "cartpole_stability_runs",
            "CARTPOLE_VALUE", "cartpole_value_runs", "PAPER_VF_COEF", "SCALES", "EXPERIMENTS",
            "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs", "NAV_RADIUS",
-           "NAVIGATION", "NAVIGATION_MODELS", "navigation_runs", "run_all", "run_path", "label", "main",
+           "NAVIGATION", "NAVIGATION_MODELS", "navigation_runs", "PLACES", "PLACES_MODELS", "PLACES_WORLD",
+           "REVISIT_COST", "places_runs", "run_all", "run_path", "label", "main",
            "load_runs", "curve", "confidence_band", "steps_to_reach", "stability", "DATA"]
 
 

@@ -133,10 +133,13 @@ def load_floors(experiment: str) -> dict:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description="Score each experiment's floor and ceiling players.")
-    parser.add_argument("experiments", nargs="*", choices=list(FLOORS), help="default: every experiment")
+    parser.add_argument("experiments", nargs="*", help=f"any of {', '.join(FLOORS)} (default: every one)")
     parser.add_argument("--episodes", type=int, default=None, help="episodes per player (default: EPISODES)")
     parser.add_argument("--out", default=str(DATA / "floors"))
     args = parser.parse_args(argv)
+    unknown = sorted(set(args.experiments) - set(FLOORS))
+    if unknown:
+        parser.error(f"unknown experiments {unknown}; choose from {list(FLOORS)}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for name in args.experiments or FLOORS:

@@ -266,7 +266,7 @@ def navigation_runs(scale_name: str | None = None, base: PPOConfig | None = None
 #: navigation.json); here a forward step that finds nothing new, onto ground already paid for or
 #: into a wall, costs REVISIT_COST, and the agent feels its bumps (a reactive policy avoids
 #: walls without memory). Camera, VAE, actions and position are the paper's.
-REVISIT_COST = 0.01
+REVISIT_COST = 0.015  # the smallest of floors.COST_SCAN at which no memory scores <= 40% of perfect memory
 PLACES_WORLD = {"revisit_cost": REVISIT_COST, "feel_bumps": True}
 PLACES_MODELS = {**NAVIGATION_MODELS,
                  "gcm_learned": {"memory": "gcm", "gcm_prior": "learned", "learned_obs": True},  # phi reads o_i, o_t

@@ -82,7 +82,7 @@ class NavigationEnv(gymnasium.Env):
             more can be a hundred times slower (threads that wait for each other).
         revisit_cost: charged (as a negative reward) for each forward action that reaches no
             new area: a step onto ground already paid for, or into a wall. 0 (the default) is
-            the paper's reward; with a cost, walking where it has been costs what new ground pays.
+            the paper's reward; with a cost, walking where it has been is a loss, not a pause.
         feel_bumps: add the part "bumped" to the (latent) observation: 1 when the last forward
             action was stopped by a wall, else 0. Depth is clipped at 0.5 m, so without it a
             wall at arm's length looks like one a step away.
