@@ -14,6 +14,7 @@ chapters:
   - file: book/chapters/10_reading_memory_graphs
   - file: book/chapters/11_why_gcm_is_cheap
   - file: book/chapters/12_gcm_in_your_project
+  - file: book/chapters/13_what_reproduced
   - file: book/notation
   - file: book/references
   - file: book/api

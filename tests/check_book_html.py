@@ -1,5 +1,5 @@
-"""Check the built book: every chapter page exists, shows its figures, and holds no error; the
-API reference page documents the core.
+"""Check the built book: every chapter page exists, shows its figures, says how long it takes
+to run, and holds no error; the API reference page documents the core.
 
 Run by `make test` after the book build: python tests/check_book_html.py _build/html
 """
@@ -25,6 +25,8 @@ def main(html_dir: str) -> None:
         images = len(re.findall(r"<img ", text))
         if images < expected:
             problems.append(f"{page.name}: {images} figures shown, but the notebook draws {expected}")
+        if "Running this page takes about" not in text:
+            problems.append(f"{page.name}: the page does not say how long it takes to run")
         if "Traceback (most recent call last)" in text:
             problems.append(f"{page.name}: an error traceback is in the page")
     api = html / "book" / "api.html"
@@ -37,7 +39,7 @@ def main(html_dir: str) -> None:
         problems += [f"api.html: {name} is not documented" for name in documented if f'id="{name}"' not in text]
     if problems:
         sys.exit("book check failed:\n  " + "\n  ".join(problems))
-    print(f"book check: every chapter page built, with its figures; the API reference documents the core")
+    print(f"book check: every chapter page built, with its figures and running time; the API reference documents the core")
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ def as_if_executed(folder: Path) -> Path:
         nb = nbformat.read(path, as_version=4)
         for k, cell in enumerate(c for c in nb.cells if c.cell_type == "code"):
             cell.execution_count = k + 1
+        nb.metadata["gcmlite"] = {"seconds": 200.0, "cpu": "a test CPU", "scale": "quick"}
         nbformat.write(nb, folder / path.name)
     return folder
 
@@ -37,7 +38,27 @@ def test_staging_copies_the_executed_chapters_and_turns_execution_off(tmp_path):
     assert (tmp_path / "stage" / "book" / "intro.md").exists()
     assert not (tmp_path / "stage" / "book" / "chapters" / "conftest.py").exists()
     for path in CHAPTERS:
-        assert (tmp_path / "stage" / "book" / "chapters" / path.name).read_bytes() == (executed / path.name).read_bytes()
+        staged = nbformat.read(tmp_path / "stage" / "book" / "chapters" / path.name, as_version=4)
+        ran = nbformat.read(executed / path.name, as_version=4)
+        # the executed chapter, with its running time under its title
+        title = ran.cells[0].source.split("\n")[0]
+        note = "*Running this page takes about 3.5 minutes at the quick scale (measured when this book was built, "
+        assert staged.cells[0].source.startswith(f"{title}\n\n{note}")
+        assert staged.cells[1:] == ran.cells[1:]
+
+
+def test_running_times_read_as_a_reader_would_say_them():
+    assert [stage_book.running_time(s) for s in (0.2, 40, 89, 95, 200, 615)] == [
+        "1 second", "40 seconds", "89 seconds", "1.5 minutes", "3.5 minutes", "10 minutes"]
+
+
+def test_staging_refuses_a_chapter_without_its_running_time(tmp_path):
+    executed = as_if_executed(tmp_path / "executed")
+    nb = nbformat.read(executed / CHAPTERS[3].name, as_version=4)
+    del nb.metadata["gcmlite"]
+    nbformat.write(nb, executed / CHAPTERS[3].name)
+    with pytest.raises(ValueError, match="no running time"):
+        stage_book.stage(executed, tmp_path / "stage")
 
 
 def test_staging_refuses_a_missing_chapter(tmp_path):
@@ -87,3 +108,5 @@ def test_nbval_keeps_the_outputs_it_executed(tmp_path):
     assert answer.outputs[0].execution_count == answer.execution_count == 2
     assert failing.outputs[0].output_type == "error" and failing.outputs[0].ename == "ValueError"
     assert [c.source for c in kept.cells] == [c.source for c in nb.cells]
+    info = kept.metadata["gcmlite"]
+    assert info["scale"] == "quick" and info["cpu"] and 0 < info["seconds"] < 300

@@ -7,6 +7,7 @@
     GCMLITE_SCALE=book python -m gcmlite.experiments navigation     # data/navigation/z*/*.json
     GCMLITE_SCALE=book python -m gcmlite.experiments places         # data/places/z*/*.json
     python -m gcmlite.experiments.floors                            # data/floors/<experiment>.json
+    python -m gcmlite.experiments.claims                            # data/claims/<experiment>.json
 
 Scales (``GCMLITE_SCALE``, default ``quick``):
 
@@ -21,7 +22,7 @@ Every run writes one JSON file with its config, the git revision and per-iterati
 
 Modules: ``sweeps`` (each experiment's runs at each scale, and the paper's settings),
 ``runner`` (running a sweep, resumably, and its command line), ``summaries`` (what the
-chapters read from the results files), ``floors`` (each task's floor and ceiling players).
+chapters read from the results files), ``floors`` (each task's floor and ceiling players), ``claims`` (the paper's claims, checked).
 """
 from ..provenance import DATA
 from .runner import load_runs, main, run_all, run_path

@@ -123,9 +123,9 @@ def navigation_floors(episodes: int | None = None) -> dict:
 FLOORS = {"cartpole": cartpole_floors, "concentration": concentration_floors, "navigation": navigation_floors}
 
 
-def load_floors(experiment: str) -> dict:
-    """data/floors/<experiment>.json, written by ``python -m gcmlite.experiments.floors``."""
-    path = DATA / "floors" / f"{experiment}.json"
+def load_floors(experiment: str, data=None) -> dict:
+    """``data``/floors/<experiment>.json (default data/), written by ``python -m gcmlite.experiments.floors``."""
+    path = Path(DATA if data is None else data) / "floors" / f"{experiment}.json"
     if not path.exists():
         raise FileNotFoundError(f"no floors at {path}; run `python -m gcmlite.experiments.floors {experiment}`")
     return json.loads(path.read_text())
