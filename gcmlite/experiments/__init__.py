@@ -22,7 +22,8 @@ Every run writes one JSON file with its config, the git revision and per-iterati
 
 Modules: ``sweeps`` (each experiment's runs at each scale, and the paper's settings),
 ``runner`` (running a sweep, resumably, and its command line), ``summaries`` (what the
-chapters read from the results files), ``floors`` (each task's floor and ceiling players), ``claims`` (the paper's claims, checked).
+chapters read from the results files), ``floors`` (each task's floor and ceiling players),
+``claims`` (the paper's claims, checked against the results files).
 """
 from ..provenance import DATA
 from .runner import load_runs, main, run_all, run_path

@@ -29,7 +29,8 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["Concentration", "CONCENTRATION", "EPISODE_LENGTH", "obs_layout", "RememberingPlayer", "SweepingPlayer", "LEFT", "RIGHT", "FLIP"]
+__all__ = ["Concentration", "CONCENTRATION", "EPISODE_LENGTH", "obs_layout", "RememberingPlayer", "SweepingPlayer",
+           "LEFT", "RIGHT", "FLIP"]
 
 CONCENTRATION = "gcmlite/Concentration-v0"
 
