@@ -162,3 +162,14 @@ def test_bad_offsets_and_bounds():
         g.TemporalPrior(1.0)
     with pytest.raises(ValueError, match="max_vertices must be a positive integer or None; got -1"):
         g.GCM(4, 5, max_vertices=-1)
+
+
+def test_vertex_prior_refuses_a_where_over_two_dimensions():
+    # torch.where over a (t-1, F) mask gives (steps, features): taking its first tensor alone
+    # would silently mix features into the steps.
+    prior = g.VertexPrior(lambda V: torch.where(V[:-1] > 0))
+    gcm = g.GCM(3, 4, prior)
+    with pytest.raises(ValueError, match=r"torch.where result with 2 index tensors .*\.any\(dim=1\)"):
+        gcm(torch.ones(1, 4, 3))
+    one_d = g.GCM(3, 4, g.VertexPrior(lambda V: torch.where(V[:-1, 0] > 0)))
+    assert one_d(torch.ones(1, 4, 3))[0].shape == (1, 4, 4)

@@ -337,6 +337,10 @@ class VertexPrior(Prior):
 
     def _as_indices(self, n, t: int) -> Tensor:
         if isinstance(n, tuple):  # torch.where / nonzero(as_tuple=True)
+            if len(n) != 1:
+                raise ValueError(f"{type(self).__name__}: neighbours returned a torch.where result with {len(n)} "
+                                 "index tensors (a mask of more than one dimension); reduce the mask to one per "
+                                 "earlier vertex first, e.g. mask.any(dim=1)")
             n = n[0]
         n = torch.as_tensor(n)
         if n.is_floating_point() or n.is_complex():
