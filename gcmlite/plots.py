@@ -61,17 +61,20 @@ def plot_memory_graph(a, ax=None, positions=None, labels=None, highlight=None, t
     highlight = set(highlight or ())
     for t, i in zip(*np.nonzero(a)):
         red = (int(i), int(t)) in highlight
-        bend = 0.0 if positions is not None else -0.35 * np.sign(t - i) * min(1.0, (t - i) / 4)
+        # on a line, longer look-backs bend higher, so that arcs of different lags part
+        bend = 0.0 if positions is not None else -0.5 * np.sign(t - i) * min(1.0, (t - i) / 3)
         ax.add_patch(FancyArrowPatch(pos[i], pos[t], connectionstyle=f"arc3,rad={bend}", arrowstyle="-|>",
-                                     mutation_scale=9, color="tab:red" if red else "0.35",
-                                     lw=1.6 if red else 0.8, shrinkA=7, shrinkB=7, zorder=1))
+                                     mutation_scale=11, color="tab:red" if red else "0.2",
+                                     lw=1.8 if red else 1.2, shrinkA=7, shrinkB=7, zorder=1))
     ax.scatter(pos[:, 0], pos[:, 1], s=230, c="white", edgecolors="black", zorder=2)
     for k in range(n):
         ax.annotate(labels[k] if labels is not None else str(k + 1), pos[k], ha="center", va="center",
                     fontsize=7, zorder=3)
     ax.set_aspect("equal" if positions is not None else "auto")
     if positions is None:
-        ax.set_ylim(-1.2, 1.2 if n < 3 else max(1.2, n / 8))
+        lags = [abs(int(t) - int(i)) for t, i in zip(*np.nonzero(a))]
+        top = max([0.5 * min(1.0, lag / 3) * lag / 2 for lag in lags], default=0.0)  # an arc's height
+        ax.set_ylim(-0.6, top + 0.6)
         ax.set_yticks([])
         ax.set_xticks([])
         for s in ax.spines.values():
