@@ -69,6 +69,7 @@ def test_floors_lie_below_ceilings_and_are_written_with_their_provenance(tmp_pat
     expected = 0.01 * places["perfect"]["new"] - c * places["perfect"]["wasted"]
     assert places["perfect"]["mean"] == pytest.approx(expected)
     assert set(nav["cost_scan"]) == {str(c) for c in floors.COST_SCAN}
+    assert set(nav["places"]["reactive"]) == {"clear", "turn_prob"}
 
 
 def test_a_missing_floors_file_names_the_command(tmp_path, monkeypatch):

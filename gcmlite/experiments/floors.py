@@ -112,7 +112,7 @@ def navigation_floors(episodes: int | None = None) -> dict:
         about = {"random": "uniform actions", "blind explorer": "ExplorerPlayer(remember=False): its map, no memory",
                  "perfect": "ExplorerPlayer(remember=True): its map and every point paid for",
                  "memoryless": f"ReactivePlayer{best[cost]}, the best of REACTIVE_GRID on other episodes"}
-        return {"revisit_cost": cost, "players": {
+        return {"revisit_cost": cost, "reactive": best[cost], "players": {
             k: _summary(score(s, cost), player=about[k], new=float(s["new"].mean()), wasted=float(s["wasted"].mean()),
                         bumps=float(s["bumps"].mean())) for k, s in players.items()}}
 
