@@ -142,8 +142,9 @@ def main(argv=None) -> None:
         parser.error(f"unknown experiments {unknown}; choose from {list(FLOORS)}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    revision = git_revision()  # before the first file is written, which may be a tracked one
     for name in args.experiments or FLOORS:
-        result = {"experiment": name, "seed": SEED, "git": git_revision(), "cpu": cpu_name(),
+        result = {"experiment": name, "seed": SEED, "git": revision, "cpu": cpu_name(),
                   **FLOORS[name](args.episodes)}
         (out / f"{name}.json").write_text(json.dumps(result, indent=1) + "\n")
         print(f"{name}: {out / (name + '.json')}")
