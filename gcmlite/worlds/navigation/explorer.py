@@ -30,6 +30,16 @@ def random_walk_images(num: int, seed: int = 0, plans=None, episode_steps: int =
     return images
 
 
+def playing(env, player) -> NavigationEnv:
+    """The NavigationEnv under ``env`` (gymnasium wrappers removed), checked to be in an episode."""
+    world = getattr(env, "unwrapped", env)
+    if not isinstance(world, NavigationEnv):
+        raise TypeError(f"{type(player).__name__} plays a NavigationEnv; got {type(world).__name__}")
+    if world.plan is None:
+        raise RuntimeError("reset the environment before asking the player to act")
+    return world
+
+
 # -- a reactive player: what no memory at all can do ------------------------------------------
 class ReactivePlayer:
     """A player with no memory: it acts on what it sees and feels now, the way a memoryless
@@ -49,11 +59,7 @@ class ReactivePlayer:
         self.rng = np.random.default_rng(seed)
 
     def act(self, env) -> int:
-        world = getattr(env, "unwrapped", env)
-        if not isinstance(world, NavigationEnv):
-            raise TypeError(f"ReactivePlayer plays a NavigationEnv; got {type(world).__name__}")
-        if world.plan is None:
-            raise RuntimeError("reset the environment before asking the player to act")
+        world = playing(env, self)
         depth = MIN_DEPTH + world.depth()[IMAGE_SIZE // 2 - 1] * (MAX_DEPTH - MIN_DEPTH)  # (32,) metres
         if self.rng.random() < self.turn_prob:
             return int(self.rng.integers(2))  # LEFT or RIGHT
@@ -91,11 +97,7 @@ class ExplorerPlayer:
         self.visited: list[np.ndarray] = []
 
     def act(self, env) -> int:
-        world = getattr(env, "unwrapped", env)
-        if not isinstance(world, NavigationEnv):
-            raise TypeError(f"ExplorerPlayer plays a NavigationEnv; got {type(world).__name__}")
-        if world.plan is None:
-            raise RuntimeError("reset the environment before asking the player to act")
+        world = playing(env, self)
         if world.area_radius >= STEP:
             raise ValueError(f"ExplorerPlayer needs an area radius below the step of {STEP} m; "
                              f"the env has {world.area_radius}")
