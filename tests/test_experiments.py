@@ -84,3 +84,17 @@ def test_stability_probes_retrain_the_worst_runs_and_a_fully_observed_ceiling():
         assert all(getattr(c, k) == v for k, v in fields.items())
         assert c.env_id == ("CartPole-v0" if ex.label(c) == "mlp_full" else "gcmlite/StatelessCartPole-v0")
     assert paths["kl_stop_episode/lstm_seed1.json"].replay == "episode"
+
+
+def test_places_runs_train_in_the_places_world_where_they_decide_a_claim():
+    runs = ex.places_runs("book")
+    assert all(c.env_kwargs == ex.PLACES_WORLD and c.extra["experiment"] == "places" for c in runs)
+    by_size = {z: {ex.label(c) for c in runs if c.hidden_size == z} for z in (8, 16, 32)}
+    assert by_size[8] == by_size[16] == set(ex.sweeps.PLACES_CORE) < by_size[32]
+    assert len(runs) == 3 * (len(by_size[32]) + 2 * len(ex.sweeps.PLACES_CORE))
+    learned = {ex.label(c): c.learned_obs for c in runs if c.gcm_prior == "learned"}
+    assert learned == {"gcm_learned": True, "gcm_learned_time": False}
+    assert {c.spatial_radius for c in runs if c.gcm_prior == "spatial" and ex.label(c) == "gcm_spatial"} == {
+        ex.NAV_RADIUS}
+    paths = {ex.run_path(c, ex.DATA).relative_to(ex.DATA) for c in runs}
+    assert len(paths) == len(runs)  # one file per run

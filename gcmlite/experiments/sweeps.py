@@ -250,19 +250,24 @@ NAVIGATION = {
 }
 
 
+def navigation_base(scale_name: str, **fields) -> PPOConfig:
+    """The PPOConfig navigation runs start from: GCM aggregates by mean, spatial radius NAV_RADIUS."""
+    return base_config("navigation", scale_name, env_id=NAVIGATION_ID, gcm_aggregation="mean",
+                       spatial_radius=NAV_RADIUS, **fields)
+
+
 def navigation_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
     """The PPO configurations of the navigation experiment at a scale (one folder per |z|)."""
     name = scale_name or scale()
     s = NAVIGATION[name]
-    base = base or base_config("navigation", name, env_id=NAVIGATION_ID, gcm_aggregation="mean",
-                               spatial_radius=NAV_RADIUS)
+    base = base or navigation_base(name)
     return [replace(base, **NAVIGATION_MODELS[m], hidden_size=z, seed=seed, total_steps=s["total_steps"],
                     progress=False, extra={"experiment": "navigation", "scale": name, "label": m, "subdir": f"z{z}"})
             for z in s["sizes"] for m in s["models"] for seed in s["seeds"]]
 
 
 #: "places": navigation in a world where memory pays (Chapter 9). In the paper's world an agent
-#: with no memory scores 59% of what a player with perfect memory scores (data/floors/
+#: with no memory scores more than half of what a player with perfect memory scores (data/floors/
 #: navigation.json); here a forward step that finds nothing new, onto ground already paid for or
 #: into a wall, costs REVISIT_COST, and the agent feels its bumps (a reactive policy avoids
 #: walls without memory). Camera, VAE, actions and position are the paper's.
@@ -284,8 +289,7 @@ def places_runs(scale_name: str | None = None, base: PPOConfig | None = None) ->
     """The PPO configurations of navigation in the "places" world (one folder per |z|)."""
     name = scale_name or scale()
     s = PLACES[name]
-    base = base or base_config("navigation", name, env_id=NAVIGATION_ID, gcm_aggregation="mean",
-                               spatial_radius=NAV_RADIUS, env_kwargs=dict(PLACES_WORLD))
+    base = base or navigation_base(name, env_kwargs=dict(PLACES_WORLD))
     return [replace(base, **PLACES_MODELS[m], hidden_size=z, seed=seed, total_steps=s["total_steps"],
                     progress=False, extra={"experiment": "places", "scale": name, "label": m, "subdir": f"z{z}"})
             for z, models in s["runs"].items() for m in models for seed in s["seeds"]]
