@@ -199,9 +199,9 @@ class TemporalPrior(Prior):
 class SpatialPrior(Prior):
     """Eq. (8): N(o_t) = {i : ||p(o_i) - p(o_t)||_2 <= c, 0 < i < t}.
 
-    Distances within a few float roundings of c count as c (8 machine epsilons of
-    c + |p(o_i)| + |p(o_t)|, largest coordinates): positions rounded to float32 still link at
-    exactly the radius. The slack covers the rounding of the positions, not drift that a world
+    Distances within a few float roundings of c count as c (8 machine epsilons of c plus the
+    largest coordinate of each of the two positions): positions rounded to float32 still link
+    at exactly the radius. The slack covers the rounding of the positions, not drift that a world
     accumulates by integrating steps in low precision.
 
     Args:
