@@ -265,7 +265,7 @@ def test_legacy_results_load_with_the_harness_they_ran_with():
     from gcmlite.experiments import DATA
     from gcmlite.rl import LEGACY, config_of, load_agent
 
-    path = DATA / "concentration" / "n8" / "gcml_seed0.json"
+    path = DATA / "concentration_legacy" / "n8" / "gcml_seed0.json"
     result = json.loads(path.read_text())
     assert "obs_norm" not in result["config"]
     config = config_of(result)
