@@ -57,3 +57,50 @@ def test_only_gcm_fails_once_another_model_solves_and_waits_for_missing_models(t
 def test_a_missing_claims_file_names_the_command(tmp_path):
     with pytest.raises(FileNotFoundError, match="python -m gcmlite.experiments.claims cartpole"):
         claims.load_claims("cartpole", tmp_path)
+
+
+def test_pairs_read_by_the_strict_test():
+    finals = {"a": [3.0, 4.0, 5.0], "b": [0.0, 1.0, 2.0], "c": [2.5, 6.0, 7.0], "d": [9.0]}
+    assert claims.clearly_above(finals["a"], finals["b"]) and not claims.clearly_above(finals["c"], finals["a"])
+    assert claims.pairs_verdict(finals, [("a", "b")], 3) == "holds"
+    assert claims.pairs_verdict(finals, [("a", "b"), ("c", "a")], 3) == "fails"  # c's worst seed is below a's best
+    assert claims.pairs_verdict(finals, [("a", "b"), ("d", "a")], 3) == "open"  # d has one seed of three
+    assert claims.pairs_verdict(finals, [("d", "a"), ("c", "a")], 3) == "fails"  # a known no decides
+
+
+def fake_navigation(tmp_path, folder, finals, sizes=(8, 16, 32)):
+    (tmp_path / "floors").mkdir(parents=True, exist_ok=True)
+    players = {"memoryless": {"mean": 1.0}, "perfect": {"mean": 2.0}}
+    (tmp_path / "floors" / "navigation.json").write_text(json.dumps({"navigation": {"players": players},
+                                                                    "places": {"players": players}}))
+    for z in sizes:
+        for m, value in finals.items():
+            for s in (0, 1, 2):
+                fake_run(tmp_path / folder / f"z{z}", m, s, [value + 0.01 * s] * 12)
+    return tmp_path
+
+
+def test_navigation_claims_follow_the_runs(tmp_path):
+    from gcmlite.experiments import NAVIGATION
+
+    finals = {m: 1.0 for m in NAVIGATION["book"]["models"]}
+    finals.update(gcm_spatial=1.8, gcm_dense=1.0, gcm_empty=1.0)
+    c = {k["claim"]: k for k in claims.navigation_claims(fake_navigation(tmp_path, "navigation", finals))["claims"]}
+    assert c["the spatial prior performs best"]["verdict"] == "holds"
+    assert c["GCM beats the other memory models"]["verdict"] == "holds"
+    assert c["the dense prior does about as badly as the empty one"]["verdict"] == "holds"
+    assert set(c["the spatial prior performs best"]["by_size"]) == {"8", "16", "32"}
+    finals.update(gcm_dense=1.5)  # now dense ends clearly above empty, at every size
+    c = {k["claim"]: k for k in claims.navigation_claims(fake_navigation(tmp_path / "b", "navigation", finals))["claims"]}
+    assert c["the dense prior does about as badly as the empty one"]["verdict"] == "fails"
+
+
+def test_places_claims_wait_for_their_seeds(tmp_path):
+    data = fake_navigation(tmp_path, "places", {"gcm_spatial": 1.8, "gcm_temporal": 1.0, "mlp": 0.5, "lstm": 1.0},
+                           sizes=(32,))
+    c = {k["claim"]: k for k in claims.places_claims(data)["claims"]}
+    best = c["the spatial prior performs best"]
+    assert best["verdict"] == "open" and "gcm_empty" in best["cause"]  # the other priors are not run
+    assert c["GCM beats the other memory models"]["by_size"] == {"8": "open", "16": "open", "32": "open"}
+    table = claims.places_claims(data)["sizes"]["32"]
+    assert table["floor"] == 1.0 and table["models"]["gcm_spatial"]["gap"] == pytest.approx(0.81)

@@ -145,20 +145,12 @@ def test_bad_action():
         env.step(3)
 
 
-class RandomPlayer:
-    def __init__(self, rng):
-        self.rng = rng
-
-    def act(self, obs):
-        return int(self.rng.integers(3))
-
-
 @pytest.mark.parametrize("n", [8, 10, 12])
 def test_perfect_memory_clears_the_table_and_random_play_does_not(n):
-    from gcmlite.worlds.concentration import RememberingPlayer
+    from gcmlite.worlds.concentration import RandomPlayer, RememberingPlayer
     from gcmlite.rl.imitation import record_games
 
     env = Concentration(n)
     remembering = record_games(env, lambda: RememberingPlayer(n), 20, seed=0)[2]  # a fresh memory per game
-    random = record_games(env, lambda: RandomPlayer(np.random.default_rng(0)), 20, seed=0)[2]
+    random = record_games(env, lambda: RandomPlayer(0), 20, seed=0)[2]
     assert remembering.mean() > 0.95 and random.mean() < 0.3

@@ -46,6 +46,12 @@ def test_steps_to_reach_and_band():
     assert list(steps) == [20, 30, 40] and mean[1] == 195.0 and low[1] == high[1] == 195.0
 
 
+def test_a_runs_final_return_is_the_mean_of_its_last_iterations():
+    rows = [{"env_steps": k, "return_100": None if k < 3 else float(k)} for k in range(30)]
+    assert ex.FINAL_ITERATIONS == 10 and ex.final_return({"metrics": rows}) == pytest.approx(24.5)
+    assert ex.final_return({"metrics": rows[:5]}) != ex.final_return({"metrics": rows[:5]})  # NaN: not all defined
+
+
 def test_seeds_beyond_the_scales_and_stability(monkeypatch):
     seen = []
     monkeypatch.setattr(ex.runner, "run_all", lambda configs, folder, workers, skip_existing: seen.extend(configs))

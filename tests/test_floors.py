@@ -19,6 +19,12 @@ def test_gap_closed():
         floors.gap_closed(0.5, 0.8, 0.8)
 
 
+def test_the_floor_is_the_better_of_the_scripted_player_and_the_trained_mlp():
+    assert floors.memoryless_floor(0.5) == 0.5
+    assert floors.memoryless_floor(0.5, [0.4, 0.8]) == pytest.approx(0.6)  # the MLP's seeds, averaged
+    assert floors.memoryless_floor(0.5, [0.1, 0.2]) == 0.5
+
+
 def test_sweeping_player_flips_face_down_cards_and_walks_away_from_a_mismatch():
     n, L = 8, obs_layout(8)
     obs = np.zeros(L["action"].stop, np.float32)

@@ -27,7 +27,7 @@ chapters read from the results files), ``floors`` (each task's floor and ceiling
 """
 from ..provenance import DATA
 from .runner import load_runs, main, run_all, run_path
-from .summaries import confidence_band, curve, stability, steps_to_reach
+from .summaries import FINAL_ITERATIONS, confidence_band, curve, final_return, stability, steps_to_reach
 from .sweeps import (CARTPOLE, CARTPOLE_HARNESS, CARTPOLE_STABILITY, CARTPOLE_VALUE, CONCENTRATION,
                      CONCENTRATION_MODELS, EXPERIMENTS, FULL_CARTPOLE, HARNESS_VARIANTS, NAV_RADIUS, NAVIGATION,
                      NAVIGATION_MODELS, PAPER_PPO, PAPER_VF_COEF, PLACES, PLACES_MODELS, PLACES_WORLD, REPLAY,
@@ -42,7 +42,8 @@ __all__ = ["scale", "base_config", "PAPER_PPO", "RLLIB_DEFAULTS", "CARTPOLE", "c
            "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs", "NAV_RADIUS",
            "NAVIGATION", "NAVIGATION_MODELS", "navigation_runs", "PLACES", "PLACES_MODELS", "PLACES_WORLD",
            "REVISIT_COST", "places_runs", "run_all", "run_path", "label", "main",
-           "load_runs", "curve", "confidence_band", "steps_to_reach", "stability", "DATA"]
+           "load_runs", "curve", "final_return", "FINAL_ITERATIONS", "confidence_band", "steps_to_reach",
+           "stability", "DATA"]
 
 
 

@@ -4,6 +4,12 @@ results files, and the most likely cause of a difference.
     python -m gcmlite.experiments.claims              # data/claims/<experiment>.json, every experiment
     python -m gcmlite.experiments.claims cartpole     # one
 
+Where the paper orders models ("the spatial prior performs best"), a pair is read by the
+strict test: model a ends *clearly above* model b when a's worst seed ends above b's best
+(:func:`clearly_above`, on each run's final return). A claim about several pairs holds when
+every pair does, fails when one pair with its seeds does not, and is open while a pair lacks
+its seeds (:func:`pairs_verdict`).
+
 The chapters compute the same tables with the same functions, and tests/test_claims.py checks
 that the files in data/claims are what the results files in data/ give today, so the book's
 "What reproduced" page, which gathers the files, cannot fall behind the chapters. A verdict is
@@ -19,10 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from ..provenance import DATA
-from .floors import gap_closed, load_floors
+from .floors import gap_closed, load_floors, memoryless_floor
 from .runner import load_runs
-from .summaries import curve, stability, steps_to_reach
-from .sweeps import CARTPOLE
+from .summaries import final_return, stability, steps_to_reach
+from .sweeps import CARTPOLE, NAVIGATION, PLACES, PLACES_MODELS
 
 NAMES = {"gcm": "GCM", "gcml": "GCML", "mlp": "MLP", "lstm": "LSTM", "gru": "GRU", "gtrxl": "GTrXL", "dnc": "DNC"}
 
@@ -37,7 +43,7 @@ def run_summary(results: list[dict], floor: float, ceiling: float, reach: float 
     memory gap the mean of the last ten iterations closes."""
     steps = [steps_to_reach(r, reach) for r in results]
     held = [stability(r, reach) for r, s in zip(results, steps) if math.isfinite(s)]
-    final = [float(np.mean(curve(r)[1][-10:])) for r in results]
+    final = [final_return(r) for r in results]
     return {"reached": sum(map(math.isfinite, steps)), "seeds": len(results),
             "median_steps": float(np.median(steps)) if steps else math.nan,
             "worst_stability": min(held) if held else math.nan,
@@ -92,7 +98,120 @@ def cartpole_claims(data: str | Path = DATA) -> dict:
             "floor": floor, "ceiling": ceiling, "models": table, "claims": claims}
 
 
-CLAIMS = {"cartpole": cartpole_claims}
+def clearly_above(a: list[float], b: list[float]) -> bool:
+    """The strict test: a's worst seed ends above b's best."""
+    return min(a) > max(b)
+
+
+def pairs_verdict(finals: dict[str, list[float]], pairs, seeds: int) -> str:
+    """Does each a of ``pairs`` end clearly above its b? "fails" once a pair whose models both
+    have ``seeds`` seeds says no, "open" while a pair lacks them and none says no, else "holds"."""
+    known = [clearly_above(finals[a], finals[b]) for a, b in pairs
+             if len(finals.get(a, [])) >= seeds and len(finals.get(b, [])) >= seeds]
+    if not all(known):
+        return "fails"
+    return "holds" if len(known) == len(pairs) else "open"
+
+
+def _negated(verdict: str) -> str:
+    return {"holds": "fails", "fails": "holds", "open": "open"}[verdict]
+
+
+def _over_sizes(by_size: dict[int, str]) -> str:
+    """A claim made for every size: it fails where one size fails, holds where all hold."""
+    verdicts = set(by_size.values())
+    return "fails" if "fails" in verdicts else "holds" if verdicts == {"holds"} else "open"
+
+
+#: The paper's navigation claims (its Figures 5 and 6 and their discussion): each a claim, the
+#: pairs (a, b) in which a must end clearly above b, and whether the claim is the negation
+#: (the dense prior is *not* clearly above the empty one).
+NAVIGATION_PRIORS = ("gcm_empty", "gcm_dense", "gcm_temporal", "gcm_learned", "gcm_flatlocal", "gcm_flatglobal")
+NAVIGATION_CLAIMS = (
+    ("the spatial prior performs best", [("gcm_spatial", p) for p in NAVIGATION_PRIORS], False),
+    ("the dense prior does about as badly as the empty one", [("gcm_dense", "gcm_empty")], True),
+    ("two graph layers beat one: GCM above FlatGlobal", [("gcm_spatial", "gcm_flatglobal")], False),
+    ("GCM with the human prior beats the learned prior", [("gcm_spatial", "gcm_learned")], False),
+    ("GCM beats the other memory models", [("gcm_spatial", m) for m in ("mlp", "lstm", "gtrxl")], False),
+)
+
+
+def _navigation_table(folder: Path, plan: dict[int, tuple[str, ...]], seeds: int,
+                      floor_players: dict) -> tuple[dict, list[dict]]:
+    """Per size: each model's final returns and share of the gap, and the paper's claims."""
+    ceiling = floor_players["perfect"]["mean"]
+    finals, table = {}, {}
+    plan = dict(sorted(plan.items()))
+    for z, labels in plan.items():
+        runs = load_runs(folder / f"z{z}")
+        finals[z] = {m: [final_return(r) for r in runs[m]] for m in labels if m in runs}
+        floor = memoryless_floor(floor_players["memoryless"]["mean"], finals[z].get("mlp", []))
+        table[z] = {"floor": floor, "models": {
+            m: {"seeds": len(v), "final": float(np.mean(v)), "gap": gap_closed(float(np.mean(v)), floor, ceiling)}
+            for m, v in finals[z].items()}}
+    claims = []
+    for claim, pairs, negate in NAVIGATION_CLAIMS:
+        by_size = {}
+        for z, labels in plan.items():
+            asked = [(a, b) for a, b in pairs if a in labels and b in labels]
+            if asked:
+                v = pairs_verdict(finals[z], asked, seeds)
+                by_size[z] = _negated(v) if negate else v
+        if not by_size:
+            continue
+        missing = sorted({m for z in by_size for pair in pairs for m in pair
+                          if m in plan[z] and len(finals[z].get(m, [])) < seeds})
+        claims.append({"claim": claim, "by_size": {str(z): v for z, v in by_size.items()},
+                       "ours": "; ".join(f"|z| = {z}: {v}" for z, v in by_size.items()),
+                       "verdict": _over_sizes(by_size), "missing": missing})
+    return table, claims
+
+
+def _causes(claims: list[dict], cause: str) -> list[dict]:
+    """Each claim's most likely cause: ``cause`` where the runs decide it, else the missing runs."""
+    for c in claims:
+        missing = c.pop("missing")
+        c["cause"] = f"runs with fewer than three seeds: {', '.join(missing)}" if c["verdict"] == "open" else cause
+    return claims
+
+
+def navigation_claims(data: str | Path = DATA) -> dict:
+    """Navigation in the paper's world at book scale (data/navigation, the first harness), read
+    by the strict test at each size, against the floors of data/floors/navigation.json."""
+    book = NAVIGATION["book"]
+    players = load_floors("navigation", data)["navigation"]["players"]
+    plan = {z: book["models"] for z in book["sizes"]}
+    table, claims = _navigation_table(Path(data) / "navigation", plan, len(book["seeds"]), players)
+    best = max((m["gap"], name, z) for z, t in table.items() for name, m in t["models"].items()
+               if name.startswith("gcm_"))
+    share = players["memoryless"]["mean"] / players["perfect"]["mean"]
+    _causes(claims, f"a walker without memory already scores {share:.0%} of what perfect memory scores in our world, "
+                    f"and no GCM closes more than {best[0]:.0%} of the rest ({best[1]}, |z| = {best[2]}): the models "
+                    "differ in how well they learn to walk more than in what they remember (Chapter 9's probe finds "
+                    "no memory of places in their beliefs)")
+    return {"experiment": "navigation", "title": "Experiment 3: navigation, the paper's world (first harness)",
+            "chapter": "09_navigation", "floor": players["memoryless"]["mean"], "ceiling": players["perfect"]["mean"],
+            "sizes": {str(z): t for z, t in table.items()}, "claims": claims}
+
+
+def places_claims(data: str | Path = DATA) -> dict:
+    """Navigation in the places world at book scale (data/places, today's harness), read by the
+    strict test at each size, against the floors of data/floors/navigation.json."""
+    book = PLACES["book"]
+    players = load_floors("navigation", data)["places"]["players"]
+    table, claims = _navigation_table(Path(data) / "places", book["runs"], len(book["seeds"]), players)
+    gaps = [(v["gap"], m, z) for z, t in table.items() for m, v in t["models"].items()]
+    best = max((g for g in gaps if g[1].startswith("gcm_")), default=None)
+    other = max((g for g in gaps if not g[1].startswith("gcm_")), default=None)
+    found = "; ".join(f"the best {kind}, {g[1]} at |z| = {g[2]}, closes {g[0]:.0%} of the memory gap"
+                      for kind, g in (("GCM", best), ("other model", other)) if g)
+    _causes(claims, f"at {book['total_steps'] // 1000}k steps {found}")
+    return {"experiment": "places", "title": "Experiment 3 in a world where memory pays: places",
+            "chapter": "09_navigation", "floor": players["memoryless"]["mean"], "ceiling": players["perfect"]["mean"],
+            "sizes": {str(z): t for z, t in table.items()}, "claims": claims}
+
+
+CLAIMS = {"cartpole": cartpole_claims, "navigation": navigation_claims, "places": places_claims}
 
 
 def load_claims(experiment: str, data: str | Path = DATA) -> dict:

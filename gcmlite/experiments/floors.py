@@ -39,6 +39,13 @@ def gap_closed(model: float, floor: float, ceiling: float) -> float:
     return (model - floor) / (ceiling - floor)
 
 
+def memoryless_floor(scripted: float, trained=()) -> float:
+    """The floor a memory must rise above: the best scripted player without memory, or the
+    trained MLP (the mean of its seeds' final returns) where that ends higher."""
+    trained = list(trained)
+    return max(float(scripted), float(np.mean(trained))) if trained else float(scripted)
+
+
 def _summary(returns, **more) -> dict:
     r = np.asarray(returns, dtype=float)
     return {"mean": float(r.mean()), "std": float(r.std(ddof=1)) if len(r) > 1 else 0.0, "episodes": len(r),
@@ -60,14 +67,7 @@ def cartpole_floors(episodes: int | None = None) -> dict:
 def concentration_floors(episodes: int | None = None, cards=(8, 10, 12)) -> dict:
     """The concentration game at each n: random play, SweepingPlayer, RememberingPlayer."""
     from ..rl.imitation import record_games
-    from ..worlds.concentration import Concentration, RememberingPlayer, SweepingPlayer
-
-    class RandomPlayer:
-        def __init__(self, seed):
-            self.rng = np.random.default_rng(seed)
-
-        def act(self, obs):
-            return int(self.rng.integers(3))
+    from ..worlds.concentration import Concentration, RandomPlayer, RememberingPlayer, SweepingPlayer
 
     n_games = episodes or EPISODES["concentration"]
     out = {}

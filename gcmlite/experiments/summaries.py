@@ -1,5 +1,5 @@
-"""What the chapters read from results files: curves, confidence bands over seeds, steps to
-reach a return, and how well a solved run holds it."""
+"""What the chapters read from results files: curves, a run's final return, confidence bands
+over seeds, steps to reach a return, and how well a solved run holds it."""
 from __future__ import annotations
 
 import math
@@ -14,6 +14,15 @@ def curve(result: dict, key: str = "return_100") -> tuple[np.ndarray, np.ndarray
     steps = np.array([row["env_steps"] for row in m], dtype=float)
     values = np.array([np.nan if row[key] is None else row[key] for row in m], dtype=float)
     return steps, values
+
+
+#: A run's final return is the mean of its metric over this many last iterations.
+FINAL_ITERATIONS = 10
+
+
+def final_return(result: dict, key: str = "return_100") -> float:
+    """The mean of the metric over the run's last FINAL_ITERATIONS iterations."""
+    return float(np.mean(curve(result, key)[1][-FINAL_ITERATIONS:]))
 
 
 # Two-sided 90% Student t quantiles t_{0.95, dof} for small samples (dof = seeds - 1).

@@ -29,8 +29,8 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["Concentration", "CONCENTRATION", "EPISODE_LENGTH", "obs_layout", "RememberingPlayer", "SweepingPlayer",
-           "LEFT", "RIGHT", "FLIP"]
+__all__ = ["Concentration", "CONCENTRATION", "EPISODE_LENGTH", "obs_layout", "RandomPlayer", "RememberingPlayer",
+           "SweepingPlayer", "LEFT", "RIGHT", "FLIP"]
 
 CONCENTRATION = "gcmlite/Concentration-v0"
 
@@ -137,6 +137,17 @@ class Concentration(gymnasium.Env):
 if CONCENTRATION not in gymnasium.registry:
     # The time limit is the environment's own (it depends on num_cards), not a wrapper's.
     gymnasium.register(id=CONCENTRATION, entry_point=Concentration)
+
+
+class RandomPlayer:
+    """Uniformly random actions, whatever it sees: the floor of every player.
+    ``act(obs)`` returns the next action."""
+
+    def __init__(self, seed: int = 0):
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs: np.ndarray) -> int:
+        return int(self.rng.integers(3))
 
 
 class RememberingPlayer:
