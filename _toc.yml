@@ -15,6 +15,8 @@ chapters:
   - file: book/chapters/11_why_gcm_is_cheap
   - file: book/chapters/12_gcm_in_your_project
   - file: book/chapters/13_what_reproduced
+  - file: book/chapters/a1_navigation_world
+  - file: book/chapters/a2_navigation_runs
   - file: book/notation
   - file: book/references
   - file: book/api
