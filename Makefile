@@ -28,15 +28,15 @@ book: setup
 
 # Unit tests of gcmlite; then every chapter under nbval (its assertions check its claims), in
 # two groups side by side, one per core, of about equal run time (`pytest --durations=0`
-# measures each cell): the quick start, Chapters 7, 8 and 10 and Appendix A in one, the others
-# in the other. nbval keeps the outputs it executes (book/chapters/conftest.py), and the book is
+# measures each cell): the quick start, Chapters 7, 8 and 10 and Appendices A and C in one, the
+# others in the other. nbval keeps the outputs it executes (book/chapters/conftest.py), and the book is
 # built from them with warnings as errors, executing nothing again; then a check that the book's
 # pages show their figures, and one in headless Chromium, offline, that every page's math is
 # typeset, no code or output is wider than its column and every figure loads (needs Debian's
 # chromium and chromium-driver; .ci/run installs them; GCMLITE_SKIP_BROWSER=1 skips it, saying so).
 # The unit tests that start a local Ray (marked ray) run as a step of their own, after the others.
 CHAPTERS := $(sort $(wildcard book/chapters/*.ipynb))
-GROUP_A := $(filter book/chapters/00_% book/chapters/07_% book/chapters/08_% book/chapters/10_% book/chapters/a1_%,$(CHAPTERS))
+GROUP_A := $(filter book/chapters/00_% book/chapters/07_% book/chapters/08_% book/chapters/10_% book/chapters/a1_% book/chapters/a3_%,$(CHAPTERS))
 GROUP_B := $(filter-out $(GROUP_A),$(CHAPTERS))
 NBVAL := GCMLITE_SCALE=quick $(BIN)/python -m pytest --nbval-lax -p no:cacheprovider --executed-into _build/executed
 

@@ -17,6 +17,7 @@ chapters:
   - file: book/chapters/13_what_reproduced
   - file: book/chapters/a1_navigation_world
   - file: book/chapters/a2_navigation_runs
+  - file: book/chapters/a3_concentration_runs
   - file: book/notation
   - file: book/references
   - file: book/api

@@ -104,3 +104,26 @@ def test_places_claims_wait_for_their_seeds(tmp_path):
     assert c["GCM beats the other memory models"]["by_size"] == {"8": "open", "16": "open", "32": "open"}
     table = claims.places_claims(data)["sizes"]["32"]
     assert table["floor"] == 1.0 and table["models"]["gcm_spatial"]["gap"] == pytest.approx(0.81)
+
+
+def test_concentration_claims_read_each_number_of_cards_against_its_own_floor(tmp_path):
+    from gcmlite.experiments import CONCENTRATION
+
+    (tmp_path / "floors").mkdir(parents=True)
+    (tmp_path / "floors" / "concentration.json").write_text(json.dumps(
+        {f"n{n}": {"players": {"memoryless": {"mean": 0.1 * k}, "perfect": {"mean": 1.0}}}
+         for k, n in enumerate((8, 10, 12), start=1)}))
+    finals = {m: 0.4 for m in CONCENTRATION["book"]["models"]}
+    finals.update(gcm_identity=0.9, mlp=0.05)
+    for n in (8, 10, 12):
+        for m, value in finals.items():
+            for s in (0, 1, 2):
+                fake_run(tmp_path / "concentration" / f"n{n}", m, s, [value + 0.01 * s] * 12)
+    result = claims.concentration_claims(tmp_path)
+    c = {k["claim"]: k["verdict"] for k in result["claims"]}
+    assert c["GCM with the identity prior beats every other model"] == "holds"
+    assert c["memory matters: every memory above the MLP"] == "holds"
+    assert [result["sizes"][n]["floor"] for n in ("8", "10", "12")] == pytest.approx([0.1, 0.2, 0.3])
+    assert result["sizes"]["12"]["models"]["gcm_identity"]["gap"] == pytest.approx((0.91 - 0.3) / 0.7)
+    legacy = claims.concentration_claims(tmp_path, folder="concentration_legacy")  # no runs there: all open
+    assert {k["verdict"] for k in legacy["claims"]} == {"open"} and "first harness" in legacy["title"]

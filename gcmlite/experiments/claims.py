@@ -28,7 +28,7 @@ from ..provenance import DATA
 from .floors import gap_closed, load_floors, memoryless_floor
 from .runner import load_runs
 from .summaries import final_return, stability, steps_to_reach
-from .sweeps import CARTPOLE, NAVIGATION, PLACES, PLACES_MODELS
+from .sweeps import CARTPOLE, CONCENTRATION, NAVIGATION, PLACES
 
 NAMES = {"gcm": "GCM", "gcml": "GCML", "mlp": "MLP", "lstm": "LSTM", "gru": "GRU", "gtrxl": "GTrXL", "dnc": "DNC"}
 
@@ -136,21 +136,22 @@ NAVIGATION_CLAIMS = (
 )
 
 
-def _navigation_table(folder: Path, plan: dict[int, tuple[str, ...]], seeds: int,
-                      floor_players: dict) -> tuple[dict, list[dict]]:
-    """Per size: each model's final returns and share of the gap, and the paper's claims."""
-    ceiling = floor_players["perfect"]["mean"]
+def _pairs_table(folder: Path, plan: dict[int, tuple[str, ...]], seeds: int, players: dict[int, dict],
+                 subdir: str, paper_claims, size_name: str) -> tuple[dict, list[dict]]:
+    """Per size (the folder ``subdir.format(size)``): each model's final returns and share of the
+    gap between the size's floor and ceiling (``players[size]``), and the paper's claims."""
     finals, table = {}, {}
     plan = dict(sorted(plan.items()))
     for z, labels in plan.items():
-        runs = load_runs(folder / f"z{z}")
+        runs = load_runs(folder / subdir.format(z))
         finals[z] = {m: [final_return(r) for r in runs[m]] for m in labels if m in runs}
-        floor = memoryless_floor(floor_players["memoryless"]["mean"], finals[z].get("mlp", []))
-        table[z] = {"floor": floor, "models": {
+        floor = memoryless_floor(players[z]["memoryless"]["mean"], finals[z].get("mlp", []))
+        ceiling = players[z]["perfect"]["mean"]
+        table[z] = {"floor": floor, "ceiling": ceiling, "models": {
             m: {"seeds": len(v), "final": float(np.mean(v)), "gap": gap_closed(float(np.mean(v)), floor, ceiling)}
             for m, v in finals[z].items()}}
     claims = []
-    for claim, pairs, negate in NAVIGATION_CLAIMS:
+    for claim, pairs, negate in paper_claims:
         by_size = {}
         for z, labels in plan.items():
             asked = [(a, b) for a, b in pairs if a in labels and b in labels]
@@ -162,7 +163,7 @@ def _navigation_table(folder: Path, plan: dict[int, tuple[str, ...]], seeds: int
         missing = sorted({m for z in by_size for pair in pairs for m in pair
                           if m in plan[z] and len(finals[z].get(m, [])) < seeds})
         claims.append({"claim": claim, "by_size": {str(z): v for z, v in by_size.items()},
-                       "ours": "; ".join(f"|z| = {z}: {v}" for z, v in by_size.items()),
+                       "ours": "; ".join(f"{size_name} = {z}: {v}" for z, v in by_size.items()),
                        "verdict": _over_sizes(by_size), "missing": missing})
     return table, claims
 
@@ -181,7 +182,8 @@ def navigation_claims(data: str | Path = DATA) -> dict:
     book = NAVIGATION["book"]
     players = load_floors("navigation", data)["navigation"]["players"]
     plan = {z: book["models"] for z in book["sizes"]}
-    table, claims = _navigation_table(Path(data) / "navigation", plan, len(book["seeds"]), players)
+    table, claims = _pairs_table(Path(data) / "navigation", plan, len(book["seeds"]), {z: players for z in plan},
+                                 "z{}", NAVIGATION_CLAIMS, "|z|")
     best = max((m["gap"], name, z) for z, t in table.items() for name, m in t["models"].items()
                if name.startswith("gcm_"))
     share = players["memoryless"]["mean"] / players["perfect"]["mean"]
@@ -199,7 +201,8 @@ def places_claims(data: str | Path = DATA) -> dict:
     strict test at each size, against the floors of data/floors/navigation.json."""
     book = PLACES["book"]
     players = load_floors("navigation", data)["places"]["players"]
-    table, claims = _navigation_table(Path(data) / "places", book["runs"], len(book["seeds"]), players)
+    table, claims = _pairs_table(Path(data) / "places", book["runs"], len(book["seeds"]),
+                                 {z: players for z in book["runs"]}, "z{}", NAVIGATION_CLAIMS, "|z|")
     gaps = [(v["gap"], m, z) for z, t in table.items() for m, v in t["models"].items()]
     best = max((g for g in gaps if g[1].startswith("gcm_")), default=None)
     other = max((g for g in gaps if not g[1].startswith("gcm_")), default=None)
@@ -211,7 +214,42 @@ def places_claims(data: str | Path = DATA) -> dict:
             "sizes": {str(z): t for z, t in table.items()}, "claims": claims}
 
 
-CLAIMS = {"cartpole": cartpole_claims, "navigation": navigation_claims, "places": places_claims}
+#: The paper's concentration claims (its Figure 4 and its discussion), as NAVIGATION_CLAIMS.
+#: "gcm_identity" is the paper's GCM: the temporal and identity priors, sum aggregation.
+CONCENTRATION_CLAIMS = (
+    ("GCM with the identity prior beats every other model",
+     [("gcm_identity", m) for m in ("gcm_temporal", "mlp", "lstm", "gtrxl", "gcml")], False),
+    ("the identity prior helps: GCM above GCM with the temporal prior alone", [("gcm_identity", "gcm_temporal")], False),
+    ("the gap to the LSTM widens from CartPole: GCM above the LSTM", [("gcm_identity", "lstm")], False),
+    ("memory matters: every memory above the MLP",
+     [(m, "mlp") for m in ("gcm_identity", "gcm_temporal", "lstm", "gtrxl", "gcml")], False),
+)
+
+
+def concentration_claims(data: str | Path = DATA, folder: str = "concentration") -> dict:
+    """The concentration game at book scale (``data/<folder>/n<cards>``; data/concentration is
+    today's harness, data/concentration_legacy the first one), read by the strict test at each
+    number of cards, against the floors of data/floors/concentration.json."""
+    book = CONCENTRATION["book"]
+    floors = load_floors("concentration", data)
+    plan = {n: book["models"] for n in book["cards"]}
+    table, claims = _pairs_table(Path(data) / folder, plan, len(book["seeds"]),
+                                 {n: floors[f"n{n}"]["players"] for n in plan}, "n{}", CONCENTRATION_CLAIMS, "n")
+    gaps = [(v["gap"], m, n) for n, t in table.items() for m, v in t["models"].items()]
+    best = max((g for g in gaps if g[1].startswith("gcm_")), default=None)
+    paper = max((g for g in gaps if g[1] == "gcm_identity"), default=None)
+    found = "; ".join(f"{what}, {g[1]} at n = {g[2]}, closes {g[0]:.0%} of the memory gap"
+                      for what, g in (("the paper's GCM at its best", paper), ("the best GCM", best)) if g)
+    _causes(claims, f"at {book['total_steps'] // 1000}k steps {found}; with sum aggregation the identity "
+                    "prior's growing neighbourhoods saturate the first layer (Chapter 8)")
+    harness = "the first harness" if folder.endswith("legacy") else "today's harness"
+    return {"experiment": "concentration", "title": f"Experiment 2: the concentration game ({harness})",
+            "chapter": "08_concentration", "folder": folder,
+            "sizes": {str(n): t for n, t in table.items()}, "claims": claims}
+
+
+CLAIMS = {"cartpole": cartpole_claims, "concentration": concentration_claims, "navigation": navigation_claims,
+          "places": places_claims}
 
 
 def load_claims(experiment: str, data: str | Path = DATA) -> dict:
