@@ -240,9 +240,11 @@ def concentration_claims(data: str | Path = DATA, folder: str = "concentration")
     paper = max((g for g in gaps if g[1] == "gcm_identity"), default=None)
     found = "; ".join(f"{what}, {g[1]} at n = {g[2]}, closes {g[0]:.0%} of the memory gap"
                       for what, g in (("the paper's GCM at its best", paper), ("the best GCM", best)) if g)
-    _causes(claims, f"at {book['total_steps'] // 1000}k steps {found}; with sum aggregation the identity "
-                    "prior's growing neighbourhoods saturate the first layer (Chapter 8)")
-    harness = "the first harness" if folder.endswith("legacy") else "today's harness"
+    legacy = folder.endswith("legacy")
+    saturation = ("; with sum aggregation the identity prior's growing neighbourhoods saturate the first layer "
+                  "(Chapter 8)") if legacy else ""  # measured on the first harness's agents
+    _causes(claims, f"at {book['total_steps'] // 1000}k steps {found}{saturation}")
+    harness = "the first harness" if legacy else "today's harness"
     return {"experiment": "concentration", "title": f"Experiment 2: the concentration game ({harness})",
             "chapter": "08_concentration", "folder": folder,
             "sizes": {str(n): t for n, t in table.items()}, "claims": claims}

@@ -140,7 +140,7 @@ if CONCENTRATION not in gymnasium.registry:
 
 
 class RandomPlayer:
-    """Uniformly random actions, whatever it sees: the floor of every player.
+    """Uniformly random actions, whatever it sees: what play without any thought earns.
     ``act(obs)`` returns the next action."""
 
     def __init__(self, seed: int = 0):
