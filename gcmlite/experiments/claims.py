@@ -68,6 +68,10 @@ def cartpole_claims(data: str | Path = DATA) -> dict:
     harness = (f"the harness: under the first one (no normalisation of inputs or returns, as in the paper's "
                f"RLlib settings) GCM reached 195 on {legacy_reached.get('gcm', '?')} of 3 seeds and the LSTM "
                f"on {legacy_reached.get('lstm', '?')} (data/cartpole_harness/legacy)")
+    normalised = load_runs(Path(data) / "cartpole_harness" / "normalised").get("lstm", [])
+    if len(normalised) == len(book["seeds"]):
+        harness += (f"; that harness with normalisation added takes the LSTM there on "
+                    f"{run_summary(normalised, floor, ceiling)['reached']} of 3 (data/cartpole_harness/normalised)")
 
     def verdict(ok: bool) -> str:
         return "holds" if ok else "fails"
