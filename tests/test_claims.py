@@ -62,6 +62,7 @@ def test_a_missing_claims_file_names_the_command(tmp_path):
 def test_pairs_read_by_the_strict_test():
     finals = {"a": [3.0, 4.0, 5.0], "b": [0.0, 1.0, 2.0], "c": [2.5, 6.0, 7.0], "d": [9.0]}
     assert claims.clearly_above(finals["a"], finals["b"]) and not claims.clearly_above(finals["c"], finals["a"])
+    assert [claims.compare(finals["a"], finals[x]) for x in ("b", "c", "d")] == ["above", "overlaps", "below"]
     assert claims.pairs_verdict(finals, [("a", "b")], 3) == "holds"
     assert claims.pairs_verdict(finals, [("a", "b"), ("c", "a")], 3) == "fails"  # c's worst seed is below a's best
     assert claims.pairs_verdict(finals, [("a", "b"), ("d", "a")], 3) == "open"  # d has one seed of three

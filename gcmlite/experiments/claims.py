@@ -107,6 +107,12 @@ def clearly_above(a: list[float], b: list[float]) -> bool:
     return min(a) > max(b)
 
 
+def compare(a: list[float], b: list[float]) -> str:
+    """The strict test both ways: "above" (a's worst seed ends above b's best), "below" (a's
+    best ends below b's worst), else "overlaps"."""
+    return "above" if clearly_above(a, b) else "below" if clearly_above(b, a) else "overlaps"
+
+
 def pairs_verdict(finals: dict[str, list[float]], pairs, seeds: int) -> str:
     """Does each a of ``pairs`` end clearly above its b? "fails" once a pair whose models both
     have ``seeds`` seeds says no, "open" while a pair lacks them and none says no, else "holds"."""
