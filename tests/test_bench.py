@@ -39,9 +39,10 @@ def test_matmul_flops_of_a_linear_layer_is_two_per_multiply_add():
 
 
 def test_a_gcm_step_costs_both_weight_matrices_of_every_layer():
-    # Eq. 3 per layer: W_1 z (root) and W_2 agg (neighbourhood), 2 * in * out flops each.
+    # Eq. 3 per layer: W_1 z (root) and W_2 agg (neighbourhood), 2 * in * out flops each; an
+    # acting step gathers its 2 look-backs with one product too, 2 * 2 * in flops.
     gcm = GCM(4, 32, TemporalPrior((1, 2)))
-    expected = 2 * (2 * 4 * 32) + 2 * (2 * 32 * 32)
+    expected = 2 * (2 * 4 * 32) + 2 * (2 * 32 * 32) + 2 * 2 * 4 + 2 * 2 * 32
     assert bench.work(gcm, torch.randn(1, 1, 4), _stored(gcm, 10)).flops == expected
 
 
@@ -77,7 +78,9 @@ def test_the_learned_prior_scores_every_earlier_vertex():
 def test_a_parallel_gcm_pass_calls_as_many_operators_for_any_length():
     gcm = GCM(4, 32, TemporalPrior((1, 2)))
     ops = {T: bench.work(gcm, torch.randn(2, T, 4)).ops for T in (10, 100, 1000)}
-    assert len(set(ops.values())) == 1, ops
+    # The shortest pass has fewer outputs than gcmlite.core.fused.SMALL and takes torch.tanh,
+    # one operator where the longer ones take three; beyond that the count does not change.
+    assert ops[100] == ops[1000] and ops[10] < ops[100], ops
 
 
 def test_a_loop_over_steps_calls_operators_in_proportion_to_its_length():

@@ -60,12 +60,17 @@ def report(result: dict) -> None:
         print(f"   {name:<18} {sec * 1e6:9.1f} us")
     print(f"   cached    t=1000 / t=10: {s['cached_ratio_1000_over_10']:.2f}   (target <= 1.5)")
     print(f"   recompute t=1000 / t=10: {s['recompute_ratio_1000_over_10']:.2f}")
-    print("2. forward + backward (GCM's fused training pass; unfused: the same layers through autograd)")
+    print("2. forward + backward from a given output gradient (GCM's fused training pass;")
+    print("   unfused: the same layers through autograd; with loss: a mean-square loss on top)")
     for r, target in ((c, 0.4), (result["gcm_vs_lstm_long"], 0.25)):
         t = r["seconds"]
         print(f"   B={r['B']}, T={r['T']:>4}: GCM {t['gcm'] * 1e3:7.2f} ms, unfused {t['gcm unfused'] * 1e3:7.2f} ms, "
               f"LSTM {t['lstm'] * 1e3:7.2f} ms;  GCM / LSTM = {r['gcm_over_lstm']:.2f} (target <= {target}), "
               f"unfused / LSTM = {r['unfused_over_lstm']:.2f}")
+        if "with_loss" in r:  # files written before the loss-free timing have only the loss's
+            w = r["with_loss"]
+            print(f"   {'':14}with loss: GCM {t['gcm with loss'] * 1e3:7.2f} ms, LSTM {t['lstm with loss'] * 1e3:7.2f} ms;"
+                  f"  GCM / LSTM = {w['gcm_over_lstm']:.2f}, unfused / LSTM = {w['unfused_over_lstm']:.2f}")
     print(f"3. acting, batch {a['batch']}, autograd off (median per step over {a['steps']} steps)")
     for name, sec in a["seconds"].items():
         print(f"   {name:<18} {sec * 1e6:9.1f} us")

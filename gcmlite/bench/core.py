@@ -39,25 +39,39 @@ def step_latency(repeats: int) -> dict:
 def gcm_vs_lstm(repeats: int, T: int = 200, B: int = 32) -> dict:
     """Forward + backward over B episodes of T steps: GCM (temporal {t-1, t-2}, its fused
     training pass) against ``torch.nn.LSTM`` of the same size, and against GCM with the
-    layers unfused (what autograd builds from the parts; same numbers)."""
+    layers unfused (what autograd builds from the parts; same numbers).
+
+    The timed call is the memory's forward and its backward from a fixed gradient of its
+    output, which is what a memory adds to a training step. The same pass with a mean-square
+    loss on top (``with_loss``, as this benchmark measured before) is timed beside it: that
+    loss's backward costs both models alike and dilutes their ratio towards 1."""
     torch.manual_seed(0)
     x = torch.randn(B, T, FEATURES)
+    dy = torch.randn(B, T, HIDDEN)
     gcm = GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)))
     unfused = GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)))
     unfused.load_state_dict(gcm.state_dict())
     for layer in unfused.graph_layers:
         layer.activation = _plain_tanh
     lstm = torch.nn.LSTM(FEATURES, HIDDEN, batch_first=True)
+    models = {"gcm": gcm, "lstm": lstm, "gcm unfused": unfused}
 
-    def run(model):
+    def run(model, loss: bool):
         def fn():
             y, _ = model(x)
-            y.square().mean().backward()
+            if loss:
+                y.square().mean().backward()
+            else:
+                y.backward(dy)
         return fn
 
-    times = median_times({"gcm": run(gcm), "lstm": run(lstm), "gcm unfused": run(unfused)}, repeats)
+    fns = {name: run(m, False) for name, m in models.items()}
+    fns.update({f"{name} with loss": run(m, True) for name, m in models.items()})
+    times = median_times(fns, repeats)
     return {"seconds": times, "B": B, "T": T, "gcm_over_lstm": times["gcm"] / times["lstm"],
-            "unfused_over_lstm": times["gcm unfused"] / times["lstm"]}
+            "unfused_over_lstm": times["gcm unfused"] / times["lstm"],
+            "with_loss": {"gcm_over_lstm": times["gcm with loss"] / times["lstm with loss"],
+                          "unfused_over_lstm": times["gcm unfused with loss"] / times["lstm with loss"]}}
 
 
 def _plain_tanh(x):  # not torch.tanh itself, so GraphConv takes its unfused path

@@ -14,7 +14,11 @@ a zero gradient buffer for every shifted slice; here there is one node, every bu
 contiguous and written once.
 
 tanh is computed as 2 sigmoid(2x) - 1 (the same function, within 2e-7 in float32), which is
-about twice as fast as ``torch.tanh`` on the CPUs we measured (``python -m gcmlite.bench``).
+about twice as fast as ``torch.tanh`` on the CPUs we measured (``python -m gcmlite.bench``)
+once the layer has more than a few thousand outputs; an acting step, which has a few hundred,
+calls ``torch.tanh``. An acting step also gathers its look-backs with one batched product
+instead of a multiply-add per look-back: at that size the cost of a step is the number of
+operators it calls, not the arithmetic.
 
 A look-back of new vertex t lands either on an earlier new vertex or on one of the state's
 last stored columns; ``stored`` holds the last S = min(N, max c) of them, the only ones a
@@ -26,6 +30,12 @@ import torch
 from torch import Tensor
 
 __all__ = ["shifted_graph_conv", "fast_tanh"]
+
+
+#: Below this many outputs (an acting step: a few rows of one vertex), ``torch.tanh`` is the
+#: cheaper of the two: the sigmoid form's three operator calls cost more than they save. The
+#: two cross at about 3,000 elements on the CPUs we measured.
+SMALL = 3_000
 
 
 def fast_tanh(x: Tensor) -> Tensor:
@@ -60,6 +70,27 @@ def _forward(new, stored, root_weight, bias, neighbour_weight, weight, offsets) 
     """(y, a): the layer's output (B, T, H) and the aggregate a (B, T, F) it read."""
     B, T, F = new.shape
     S = stored.shape[1]
+    if T == 1 and S and offsets == tuple(range(1, S + 1)):
+        # An acting step whose look-backs 1..S all land on the stored columns: a is one product
+        # of the look-backs' weights, last column first, with those columns.
+        w = new.new_ones(B, 1, S) if weight is None else weight.flip(-1)
+        agg = torch.bmm(w, stored)
+    else:
+        agg = _aggregate(new, stored, weight, offsets)
+    if B * T * root_weight.shape[0] < SMALL:  # one tanh costs less than three passes
+        y = torch.addmm(bias, new.view(B * T, F), root_weight.t())
+        y.addmm_(agg.view(B * T, F), neighbour_weight.t())
+        return y.view(B, T, -1).tanh_(), agg
+    # tanh(pre) = 2 sigmoid(2 pre) - 1, with the 2 folded into the matrix products
+    y = torch.addmm(bias, new.view(B * T, F), root_weight.t(), beta=2, alpha=2)
+    y.addmm_(agg.view(B * T, F), neighbour_weight.t(), alpha=2)
+    return _tanh_of_half(y.view(B, T, -1)), agg
+
+
+def _aggregate(new, stored, weight, offsets) -> Tensor:
+    """a (B, T, F): the weighted sum of the look-backs of every new vertex."""
+    B, T, F = new.shape
+    S = stored.shape[1]
     agg = new.new_empty(B, T, F)  # a: the first look-back's slice is written, the rest added
     for j, c in enumerate(offsets):
         w = None if weight is None else weight[:, :, j:j + 1]
@@ -80,10 +111,14 @@ def _forward(new, stored, root_weight, bias, neighbour_weight, weight, offsets) 
             _accumulate(agg[:, d:d + n], stored[:, s:s + n], None if w is None else w[:, d:d + n])
     if not offsets:
         agg.zero_()
-    # tanh(pre) = 2 sigmoid(2 pre) - 1, with the 2 folded into the matrix products
-    y = torch.addmm(bias, new.view(B * T, F), root_weight.t(), beta=2, alpha=2)
-    y.addmm_(agg.view(B * T, F), neighbour_weight.t(), alpha=2)
-    return _tanh_of_half(y.view(B, T, -1)), agg
+    return agg
+
+
+def _weight_grad(g: Tensor, inputs: Tensor) -> Tensor:
+    """g^T inputs, (H, F), for g (R, H) and inputs (R, F), computed as (inputs^T g)^T: the same
+    numbers, but with few input features (an observation of 4) the product in this order is
+    about ten times faster on the CPUs we measured, as autograd's own g^T x is not."""
+    return (inputs.t() @ g).t().contiguous()
 
 
 class ShiftedGraphConv(torch.autograd.Function):
@@ -112,9 +147,9 @@ class ShiftedGraphConv(torch.autograd.Function):
                     if n:
                         _accumulate(target[:, s:s + n], d_agg[:, d:d + n], None if w is None else w[:, d:d + n])
         if ctx.needs_input_grad[2]:
-            grad_root = g.t() @ new.view(B * T, F)
+            grad_root = _weight_grad(g, new.view(B * T, F))
         if ctx.needs_input_grad[4]:
-            grad_neighbour = g.t() @ agg.view(B * T, F)
+            grad_neighbour = _weight_grad(g, agg.view(B * T, F))
         if ctx.needs_input_grad[3]:
             grad_bias = g.sum(dim=0)
         return grad_new, grad_stored, grad_root, grad_bias, grad_neighbour, None, None
@@ -126,8 +161,7 @@ def shifted_graph_conv(new: Tensor, stored: Tensor, root_weight: Tensor, bias: T
     ``stored`` (B, S, F) the last stored columns before them, ``weight`` (B, T, C) the weight
     of each look-back (0 where it is not a neighbour, 1/degree for a mean; None: all 1).
     Returns (B, T, H)."""
-    new = new if new.is_contiguous() else new.contiguous()
-    stored = stored if stored.is_contiguous() else stored.contiguous()
+    new = new if new.is_contiguous() else new.contiguous()  # stored is only sliced: any strides do
     if not torch.is_grad_enabled():  # acting: no graph to record
         return _forward(new, stored, root_weight, bias, neighbour_weight, weight, tuple(offsets))[0]
     return ShiftedGraphConv.apply(new, stored, root_weight, bias, neighbour_weight, weight, tuple(offsets))

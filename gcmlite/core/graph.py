@@ -23,7 +23,7 @@ because its noise is a function of (episode, step), not of a running random stre
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
@@ -207,6 +207,19 @@ class Shifts:
     #: True when ``valid`` is causal by construction (the built-in priors: valid only where the
     #: look-back stays in the episode), so GCM need not check it at every step.
     checked: bool = False
+    _weights: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def weights(self, aggregation: str, dtype) -> Tensor:
+        """The weight (B, T, C) of each look-back in a sum or mean: 0 where it is not a
+        neighbour, 1 (sum) or 1 / degree (mean) where it is. Made once per call of the memory,
+        however many graph layers read it."""
+        key = (aggregation, dtype)
+        if key not in self._weights:
+            w = self.valid.to(dtype)
+            if aggregation == "mean":
+                w = w / w.sum(dim=2, keepdim=True).clamp(min=1)
+            self._weights[key] = w
+        return self._weights[key]
 
 
 class Vertices:
@@ -302,8 +315,11 @@ def build_vertices(state: GraphState, x: Tensor, start: Tensor, obs: Tensor | No
     """
     # A start on an empty row begins the episode the row was already waiting for: it does not
     # count as another one, so gcm(x) and gcm(x, gcm.initial_state(B)) number episodes alike.
-    start = start.clone()
-    start[:, 0] &= state.length > 0
+    if start.shape[1] == 1:  # an acting step: one operation instead of a copy and a write
+        start = start & (state.length > 0)[:, None]
+    else:
+        start = start.clone()
+        start[:, 0] &= state.length > 0
     if obs is None:
         obs = torch.cat([state.z[0], x], dim=1)  # (B, M, F)
     v = Vertices(obs, None, None, x.shape[1], state.seed, state.episode)

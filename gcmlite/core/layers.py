@@ -117,11 +117,8 @@ def aggregate_shifts(shifts: Shifts, keys: Tensor, num_queries: int, aggregation
 
 def shift_weights(shifts: Shifts, aggregation: str, dtype) -> Tensor:
     """The weight (B, T, C) of each look-back in a sum or mean over fixed look-backs: 0 where it
-    is not a neighbour, 1 (sum) or 1/degree (mean) where it is."""
-    w = shifts.valid.to(dtype)
-    if aggregation == "mean":
-        w = w / w.sum(dim=2, keepdim=True).clamp(min=1)
-    return w
+    is not a neighbour, 1 (sum) or 1/degree (mean) where it is (see :meth:`Shifts.weights`)."""
+    return shifts.weights(check_aggregation(aggregation), dtype)
 
 
 class GraphConv(nn.Module):
