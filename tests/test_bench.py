@@ -39,10 +39,9 @@ def test_matmul_flops_of_a_linear_layer_is_two_per_multiply_add():
 
 
 def test_a_gcm_step_costs_both_weight_matrices_of_every_layer():
-    # Eq. 3 per layer: W_1 z (root) and W_2 agg (neighbourhood), 2 * in * out flops each; an
-    # acting step gathers its 2 look-backs with one product too, 2 * 2 * in flops.
+    # Eq. 3 per layer: W_1 z (root) and W_2 agg (neighbourhood), 2 * in * out flops each.
     gcm = GCM(4, 32, TemporalPrior((1, 2)))
-    expected = 2 * (2 * 4 * 32) + 2 * (2 * 32 * 32) + 2 * 2 * 4 + 2 * 2 * 32
+    expected = 2 * (2 * 4 * 32) + 2 * (2 * 32 * 32)
     assert bench.work(gcm, torch.randn(1, 1, 4), _stored(gcm, 10)).flops == expected
 
 

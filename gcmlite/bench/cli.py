@@ -71,6 +71,8 @@ def report(result: dict) -> None:
             w = r["with_loss"]
             print(f"   {'':14}with loss: GCM {t['gcm with loss'] * 1e3:7.2f} ms, LSTM {t['lstm with loss'] * 1e3:7.2f} ms;"
                   f"  GCM / LSTM = {w['gcm_over_lstm']:.2f}, unfused / LSTM = {w['unfused_over_lstm']:.2f}")
+        if "parts" in r:
+            print(f"   {'':14}as shares of GCM's pass: " + ", ".join(f"{k} {v:.2f}" for k, v in r["parts"].items()))
     print(f"3. acting, batch {a['batch']}, autograd off (median per step over {a['steps']} steps)")
     for name, sec in a["seconds"].items():
         print(f"   {name:<18} {sec * 1e6:9.1f} us")

@@ -67,11 +67,45 @@ def gcm_vs_lstm(repeats: int, T: int = 200, B: int = 32) -> dict:
 
     fns = {name: run(m, False) for name, m in models.items()}
     fns.update({f"{name} with loss": run(m, True) for name, m in models.items()})
+    fns.update(_parts(gcm, x, dy))
     times = median_times(fns, repeats)
     return {"seconds": times, "B": B, "T": T, "gcm_over_lstm": times["gcm"] / times["lstm"],
             "unfused_over_lstm": times["gcm unfused"] / times["lstm"],
             "with_loss": {"gcm_over_lstm": times["gcm with loss"] / times["lstm with loss"],
-                          "unfused_over_lstm": times["gcm unfused with loss"] / times["lstm with loss"]}}
+                          "unfused_over_lstm": times["gcm unfused with loss"] / times["lstm with loss"]},
+            "parts": {name: times[name] / times["gcm"] for name in _PARTS}}
+
+
+_PARTS = ("graph layers alone", "one matmul (B*T, |z|) x (|z|, |z|)", "one sigmoid of (B, T, |z|)")
+
+
+def _parts(gcm: GCM, x: torch.Tensor, dy: torch.Tensor) -> dict:
+    """Where GCM's training pass goes: its two fused graph layers called directly (their
+    forward and backward, without the call's checks, layout and state), and the two units
+    they are made of, one of the matrix products a layer runs five of and the sigmoid its
+    tanh is made from."""
+    from ..core.fused import shifted_graph_conv
+    B, T, F = x.shape
+    H = dy.shape[-1]
+    layers = gcm.graph_layers
+    weight = gcm.neighbourhoods(_vertices(gcm, x)).weights(layers[0].aggregation, x.dtype)
+    offsets = gcm.prior.offsets
+    a, w, pre = torch.randn(B * T, H), torch.randn(H, H), torch.randn(B, T, H)
+
+    def layers_alone():
+        h = x
+        for layer in layers:
+            h = shifted_graph_conv(h, h.new_zeros(B, 0, h.shape[-1]), layer.root.weight, layer.root.bias,
+                                   layer.neighbour.weight, weight, offsets)
+        h.backward(dy)
+
+    return {_PARTS[0]: layers_alone, _PARTS[1]: lambda: a @ w, _PARTS[2]: lambda: torch.sigmoid(pre)}
+
+
+def _vertices(gcm: GCM, x: torch.Tensor):
+    from ..core.graph import build_vertices
+    start = torch.zeros(x.shape[:2], dtype=torch.bool)
+    return build_vertices(gcm.initial_state(x.shape[0]), x, start, obs=x)[0]
 
 
 def _plain_tanh(x):  # not torch.tanh itself, so GraphConv takes its unfused path

@@ -16,7 +16,7 @@ contiguous and written once.
 tanh is computed as 2 sigmoid(2x) - 1 (the same function, within 2e-7 in float32), which is
 about twice as fast as ``torch.tanh`` on the CPUs we measured (``python -m gcmlite.bench``)
 once the layer has more than a few thousand outputs; an acting step, which has a few hundred,
-calls ``torch.tanh``. An acting step also gathers its look-backs with one batched product
+calls ``torch.tanh``. An acting step also sums its look-backs in one multiply and one sum
 instead of a multiply-add per look-back: at that size the cost of a step is the number of
 operators it calls, not the arithmetic.
 
@@ -71,10 +71,10 @@ def _forward(new, stored, root_weight, bias, neighbour_weight, weight, offsets) 
     B, T, F = new.shape
     S = stored.shape[1]
     if T == 1 and S and offsets == tuple(range(1, S + 1)):
-        # An acting step whose look-backs 1..S all land on the stored columns: a is one product
-        # of the look-backs' weights, last column first, with those columns.
-        w = new.new_ones(B, 1, S) if weight is None else weight.flip(-1)
-        agg = torch.bmm(w, stored)
+        # An acting step whose look-backs 1..S are the S stored columns: a is their weighted
+        # sum in one multiply and one sum (the weights flipped: column S - c is look-back c).
+        looked = stored if weight is None else stored * weight.view(B, S, 1).flip(1)
+        agg = looked.sum(1, keepdim=True)
     else:
         agg = _aggregate(new, stored, weight, offsets)
     if B * T * root_weight.shape[0] < SMALL:  # one tanh costs less than three passes
