@@ -30,12 +30,27 @@ def test_observations_of_another_dtype(gcm):
         gcm(torch.randn(2, 3, 4, dtype=torch.float64))
 
 
-@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
 def test_non_finite_observations(gcm, bad):
     x = torch.randn(2, 3, 4)
     x[1, 2, 0] = bad
     with pytest.raises(ValueError, match="non-finite observation"):
         gcm(x)
+
+
+def test_infinities_of_both_signs_are_refused_although_they_cancel_in_a_sum(gcm):
+    x = torch.randn(2, 3, 4)
+    x[0, 0, 0], x[1, 1, 1] = float("inf"), -float("inf")
+    with pytest.raises(ValueError, match="non-finite observation"):
+        gcm(x)
+
+
+def test_finite_observations_whose_sum_overflows_are_accepted():
+    from gcmlite.core.checks import check_segment
+
+    x = torch.full((2, 3, 4), 3e38)  # every element finite, their float32 sum is not
+    assert not torch.isfinite(x.sum())
+    check_segment("GCM", x, 4, None)  # no error
 
 
 def test_empty_segment(gcm):

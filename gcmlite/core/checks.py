@@ -23,7 +23,7 @@ def check_segment(name: str, x: Tensor, input_size: int, start: Tensor | None, d
         raise ValueError(f"{name} was built for {input_size} features; x has {F} (shape {tuple(x.shape)})")
     if T < 1:
         raise ValueError(f"{name} needs at least one step (T >= 1)")
-    if not torch.isfinite(x).all():
+    if not _all_finite(x):
         raise ValueError(f"{name} got a non-finite observation (NaN or inf)")
     if start is None:
         return torch.zeros(B, T, dtype=torch.bool, device=x.device)
@@ -31,3 +31,10 @@ def check_segment(name: str, x: Tensor, input_size: int, start: Tensor | None, d
         got = f"{tuple(start.shape)} {start.dtype}" if isinstance(start, Tensor) else type(start).__name__
         raise ValueError(f"start must be a (B, T) = {(B, T)} bool tensor; got {got}")
     return start
+
+
+def _all_finite(x: Tensor) -> bool:
+    """Whether every element of x is finite. A NaN or an infinity anywhere makes the sum NaN
+    or infinite, so a finite sum settles it in one pass; only a sum that overflowed from
+    finite elements needs the element-wise test."""
+    return bool(torch.isfinite(x.sum())) or bool(torch.isfinite(x).all())
