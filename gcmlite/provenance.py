@@ -32,10 +32,17 @@ def cpu_name() -> str:
     return f"{model} ({platform.machine()}, {torch.backends.cpu.get_cpu_capability()})"
 
 
-def git_revision() -> str:
-    """``git describe --always --dirty`` of the checkout gcmlite runs from ("unknown" outside git)."""
+def git_revision(root: Path | None = None) -> str:
+    """The commit of the checkout gcmlite runs from (``git describe --always``; ``root``: of
+    another checkout), with "-dirty" when its code differs from that commit ("unknown" outside
+    git). Files under ``data/``, which runs and benchmarks write as they go, do not count: a run
+    that follows another's results file is still a run of the committed code."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], capture_output=True, text=True, check=True,
+                              cwd=root or ROOT).stdout.strip()
+
     try:
-        return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True,
-                              check=True, cwd=ROOT).stdout.strip()
+        changed = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)data")
+        return git("describe", "--always") + ("-dirty" if changed else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"

@@ -104,3 +104,25 @@ def test_places_runs_train_in_the_places_world_where_they_decide_a_claim():
         ex.NAV_RADIUS}
     paths = {ex.run_path(c, ex.DATA).relative_to(ex.DATA) for c in runs}
     assert len(paths) == len(runs)  # one file per run
+
+
+def test_the_revision_is_dirty_when_code_changes_not_when_data_does(tmp_path):
+    import subprocess
+
+    from gcmlite.provenance import git_revision
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    (tmp_path / "data").mkdir()
+    (tmp_path / "code.py").write_text("x = 1\n")
+    (tmp_path / "data" / "run.json").write_text("{}\n")
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "first")
+    clean = git_revision(tmp_path)
+    assert clean and not clean.endswith("-dirty")
+    (tmp_path / "data" / "run.json").write_text('{"return": 1}\n')  # a run wrote its results
+    assert git_revision(tmp_path) == clean
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert git_revision(tmp_path) == clean + "-dirty"
