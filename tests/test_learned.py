@@ -196,3 +196,26 @@ def test_replayed_segments_get_their_noise_back_unchanged(monkeypatch):
     monkeypatch.setattr(gcmlite.core.learned, "gumbel_noise", lambda *a: made.append(a) or gumbel_noise(*a))
     assert torch.equal(prior.noise(x), fresh_noise(x, 3)) and not made
     assert torch.equal(prior.noise(v), first) and len(made) == 1
+
+
+def test_the_encoding_table_gives_the_encodings_as_computed():
+    prior = g.LearnedPrior(16)
+    for time in (torch.tensor([[0, 5, -1]]), torch.arange(-1, 299).reshape(3, -1), torch.tensor([[7, 1000]])):
+        for dtype in (torch.float32, torch.float64):
+            assert torch.equal(prior.encodings(time, dtype), positional_encoding(time, 16).to(dtype))
+
+
+def test_without_autograd_the_neighbourhood_is_the_hard_union_of_the_draws():
+    torch.manual_seed(0)
+    logits = torch.randn(3, 4, 6, requires_grad=True)
+    logits_masked = logits.masked_fill(torch.rand(3, 4, 6) < 0.3, float("-inf"))
+    noise = torch.randn(3, 4, 6, 5)
+    with_grad = straight_through_topk(logits_masked, noise)
+    with torch.no_grad():
+        without = straight_through_topk(logits_masked, noise)
+    assert torch.equal(with_grad.detach(), without)
+    assert set(without.unique().tolist()) <= {0.0, 1.0}
+    picked = (logits_masked[..., None] + noise).argmax(dim=2)  # (B, T, K)
+    for b, t in ((0, 0), (2, 3)):
+        if torch.isfinite(logits_masked[b, t]).any():
+            assert set(without[b, t].nonzero().flatten().tolist()) == set(picked[b, t].tolist())

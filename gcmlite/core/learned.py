@@ -67,10 +67,12 @@ def straight_through_topk(logits: Tensor, noise: Tensor, temperature: float = 1.
     perturbed = logits[..., None] + noise  # (B, T, M, K)
     allowed = torch.isfinite(logits).any(dim=-1, keepdim=True)  # (B, T, 1)
     safe = torch.where(allowed[..., None], perturbed, torch.zeros_like(perturbed))  # no softmax of all -inf
+    # 1 at every vertex some draw's argmax picked: (B, T, M)
+    hard_union = torch.zeros_like(logits).scatter_(2, safe.argmax(dim=2), 1.0)
+    if not (torch.is_grad_enabled() and logits.requires_grad):  # no gradient to shape: the value alone
+        return hard_union * allowed
     soft = torch.softmax(safe / temperature, dim=2)  # (B, T, M, K)
-    hard = nn.functional.one_hot(safe.argmax(dim=2), logits.shape[2]).transpose(-1, -2).to(soft.dtype)  # (B, T, M, K)
     soft_union = 1 - torch.prod(1 - soft, dim=-1)  # (B, T, M)
-    hard_union = hard.amax(dim=-1)
     weights = hard_union + (soft_union - soft_union.detach())  # value: hard_union exactly
     return weights * allowed
 
@@ -107,6 +109,7 @@ class LearnedPrior(Prior):
         self.first_key = nn.Linear(width, hidden_size)
         self.first_query = nn.Linear(width, hidden_size, bias=False)
         self.rest = nn.Sequential(nn.LayerNorm(hidden_size), nn.ReLU(), nn.Linear(hidden_size, 1))
+        self._tables: dict = {}  # see encodings()
         self._noise_rows: OrderedDict = OrderedDict()  # see noise()
         self._noise_numbers = 0  # how many numbers _noise_rows holds
 
@@ -115,8 +118,20 @@ class LearnedPrior(Prior):
     noise_numbers = 1 << 22
 
     def features(self, v: Vertices) -> Tensor:
-        x = positional_encoding(v.time, self.encoding_size).to(v.obs.dtype)  # (B, M, E)
+        x = self.encodings(v.time, v.obs.dtype)  # (B, M, E)
         return torch.cat([x, v.obs], dim=-1) if self.obs_size else x
+
+    def encodings(self, time: Tensor, dtype=torch.float32) -> Tensor:
+        """``positional_encoding(time, encoding_size)`` in ``dtype``, read from a table of the
+        steps seen so far (grown by doubling), so the sines and cosines of a step are computed
+        once, not at every call that sees it: the same numbers."""
+        need = int(time.max()) + 1 if time.numel() else 1
+        table = self._tables.get((dtype, time.device))
+        if table is None or table.shape[0] < need:
+            size = max(need, 2 * (table.shape[0] if table is not None else 64))
+            table = positional_encoding(torch.arange(size, device=time.device), self.encoding_size).to(dtype)
+            self._tables[dtype, time.device] = table
+        return table[time.clamp(min=0)]
 
     def logits(self, v: Vertices) -> Tensor:
         """l[b, t, i] of Eq. (11) for allowed edges, -inf elsewhere: (B, T, M)."""
