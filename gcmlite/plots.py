@@ -1,4 +1,5 @@
-"""Pictures used by the book: adjacency matrices, memory graphs and floor plans (needs matplotlib).
+"""Pictures used by the book: adjacency matrices, memory graphs, floor plans and training curves
+(needs matplotlib).
 
 Not part of the torch + numpy core; import it only where you draw.
 """
@@ -11,7 +12,7 @@ from .core.graph import Edges
 from .worlds.navigation.camera import cast_rays, column_angles
 from .worlds.navigation.plans import FloorPlan
 
-__all__ = ["adjacency_matrix", "plot_adjacency", "plot_memory_graph", "draw_plan"]
+__all__ = ["adjacency_matrix", "plot_adjacency", "plot_memory_graph", "draw_plan", "plot_curves"]
 
 
 def adjacency_matrix(edges: Edges, num_vertices: int, row: int = 0) -> np.ndarray:
@@ -116,3 +117,48 @@ def draw_plan(plan, path=None, heading: float | None = None, ax=None, starts: bo
     ax.set_ylabel("y (m)")
     ax.set_title(title if title is not None else plan.name)
     return ax
+
+
+def plot_curves(runs: dict, models, references: dict, title, key: str = "return_100",
+                ylim: tuple[float, float] | None = None, ncol: int = 3):
+    """Training curves as small multiples, one panel per folder of a sweep.
+
+    ``runs`` maps a folder (a number of cards, a |z|) to ``{model: [result, ...]}``; each model
+    present is drawn as its mean ``key`` over seeds with a 90% band (:func:`confidence_band`),
+    the number of seeds in the legend, in the order of ``models`` (beyond ten colours, dashed).
+    ``references`` maps a folder to horizontal lines ``[(value, style, label), ...]``, such as
+    the floor and the ceiling of the task. ``title(folder)`` names a panel. Bands are clipped
+    to ``ylim`` when it is given. Returns the figure, or None when no folder has a run.
+    """
+    import matplotlib.pyplot as plt
+
+    from .experiments.summaries import confidence_band
+
+    shown = [f for f in runs if runs[f]]
+    if not shown:
+        return None
+    fig, axes = plt.subplots(1, len(shown), squeeze=False, sharey=True, figsize=(4.6 * len(shown), 3.4))
+    for ax, folder in zip(axes[0], shown):
+        for i, model in enumerate(models):
+            if model not in runs[folder]:
+                continue
+            steps, mean, low, high = confidence_band(runs[folder][model], key)
+            if ylim is not None:
+                low, high = np.clip(low, *ylim), np.clip(high, *ylim)
+            ax.fill_between(steps, low, high, color=f"C{i % 10}", alpha=0.2)
+            ax.plot(steps, mean, color=f"C{i % 10}", ls="-" if i < 10 else "--", lw=1.3,
+                    label=f"{model} ({len(runs[folder][model])})")
+        for value, style, label in references.get(folder, ()):
+            ax.axhline(value, color="k", ls=style, lw=1, label=label)
+        ax.set_title(title(folder), fontsize=9)
+        ax.set_xlabel("environment steps")
+        if ylim is not None:
+            ax.set_ylim(*ylim)
+    axes[0, 0].set_ylabel(key)
+    handles = {}  # one legend for all panels: every model and line once, whichever panel has it
+    for ax in axes[0]:
+        for h, label in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(label.split(" (")[0], (h, label))
+    fig.legend(*zip(*handles.values()), loc="upper center", bbox_to_anchor=(0.5, 0.02), ncol=ncol, fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -126,3 +126,22 @@ def test_the_revision_is_dirty_when_code_changes_not_when_data_does(tmp_path):
     assert git_revision(tmp_path) == clean
     (tmp_path / "code.py").write_text("x = 2\n")
     assert git_revision(tmp_path) == clean + "-dirty"
+
+
+def test_plot_curves_draws_every_model_once_and_the_reference_lines():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from gcmlite.plots import plot_curves
+
+    def run(values):
+        return {"metrics": [{"env_steps": 100 * (i + 1), "return_100": v} for i, v in enumerate(values)]}
+
+    runs = {8: {"a": [run([0.1, 0.2]), run([0.2, 0.3])], "b": [run([0.5, 0.6])]}, 10: {"a": [run([0.1, 0.1])]},
+            12: {}}
+    refs = {8: [(0.25, ":", "floor")], 10: [(0.3, ":", "floor"), (1.0, "--", "ceiling")]}
+    fig = plot_curves(runs, ["a", "b"], refs, lambda n: f"n = {n}", ylim=(0, 1))
+    assert len(fig.axes) == 2  # the empty folder gets no panel
+    assert [t.get_text() for t in fig.legends[0].texts] == ["a (2)", "b (1)", "floor", "ceiling"]
+    assert [ax.get_title() for ax in fig.axes] == ["n = 8", "n = 10"]
+    assert plot_curves({8: {}}, ["a"], {}, str) is None

@@ -30,7 +30,7 @@ ALLOWED = {
     "rl": {"core", "memories", "worlds", "provenance"},
     "experiments": {"rl", "worlds", "provenance"},
     "bench": {"core", "memories", "rl", "experiments", "provenance"},
-    "plots": {"core", "worlds"},
+    "plots": {"core", "worlds", "experiments"},
     "__init__": {"core", "memories"},
 }
 #: Third-party packages the core may import; everything else it imports is the standard library.
