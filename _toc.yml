@@ -18,6 +18,7 @@ chapters:
   - file: book/chapters/a1_navigation_world
   - file: book/chapters/a2_navigation_runs
   - file: book/chapters/a3_concentration_runs
+  - file: book/chapters/a4_memory_internals
   - file: book/notation
   - file: book/references
   - file: book/api
