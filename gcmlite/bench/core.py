@@ -81,9 +81,9 @@ _PARTS = ("graph layers alone", "one matmul (B*T, |z|) x (|z|, |z|)", "one sigmo
 
 def _parts(gcm: GCM, x: torch.Tensor, dy: torch.Tensor) -> dict:
     """Where GCM's training pass goes: its two fused graph layers called directly (their
-    forward and backward, without the call's checks, layout and state), and the two units
-    they are made of, one of the matrix products a layer runs five of and the sigmoid its
-    tanh is made from."""
+    forward and backward, without the call's checks, layout and state), and two of the units
+    they are made of: one of the matrix products a layer runs up to six of (two forward, four
+    backward), and the sigmoid its tanh is made from."""
     from ..core.fused import shifted_graph_conv
     B, T, F = x.shape
     H = dy.shape[-1]

@@ -73,7 +73,7 @@ def _forward(new, stored, root_weight, bias, neighbour_weight, weight, offsets) 
     if T == 1 and S and offsets == tuple(range(1, S + 1)):
         # An acting step whose look-backs 1..S are the S stored columns: a is their weighted
         # sum in one multiply and one sum (the weights flipped: column S - c is look-back c).
-        looked = stored if weight is None else stored * weight.view(B, S, 1).flip(1)
+        looked = stored if weight is None else stored * weight.reshape(B, S, 1).flip(1)
         agg = looked.sum(1, keepdim=True)
     else:
         agg = _aggregate(new, stored, weight, offsets)
@@ -117,7 +117,7 @@ def _aggregate(new, stored, weight, offsets) -> Tensor:
 def _weight_grad(g: Tensor, inputs: Tensor) -> Tensor:
     """g^T inputs, (H, F), for g (R, H) and inputs (R, F), computed as (inputs^T g)^T: the same
     numbers, but with few input features (an observation of 4) the product in this order is
-    about ten times faster on the CPUs we measured, as autograd's own g^T x is not."""
+    about ten times faster on the CPUs we measured."""
     return (inputs.t() @ g).t().contiguous()
 
 
