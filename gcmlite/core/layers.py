@@ -115,12 +115,6 @@ def aggregate_shifts(shifts: Shifts, keys: Tensor, num_queries: int, aggregation
     return total
 
 
-def shift_weights(shifts: Shifts, aggregation: str, dtype) -> Tensor:
-    """The weight (B, T, C) of each look-back in a sum or mean over fixed look-backs: 0 where it
-    is not a neighbour, 1 (sum) or 1/degree (mean) where it is (see :meth:`Shifts.weights`)."""
-    return shifts.weights(check_aggregation(aggregation), dtype)
-
-
 class GraphConv(nn.Module):
     """One 1-GNN layer (Eq. 3): root weights W_1, b and neighbourhood weights W_2.
 
@@ -153,7 +147,7 @@ class GraphConv(nn.Module):
         before them (only the last max(offsets) are read). The same numbers as ``forward``."""
         N = stored.shape[1]
         S = min(N, max(shifts.offsets, default=0))
-        weight = shift_weights(shifts, self.aggregation, queries.dtype)
+        weight = shifts.weights(self.aggregation, queries.dtype)
         return shifted_graph_conv(queries, stored[:, N - S:], self.root.weight, self.root.bias,
                                   self.neighbour.weight, weight, shifts.offsets)
 
