@@ -208,7 +208,9 @@ def test_the_encoding_table_gives_the_encodings_as_computed():
 def test_without_autograd_the_neighbourhood_is_the_hard_union_of_the_draws():
     torch.manual_seed(0)
     logits = torch.randn(3, 4, 6, requires_grad=True)
-    logits_masked = logits.masked_fill(torch.rand(3, 4, 6) < 0.3, float("-inf"))
+    mask = torch.rand(3, 4, 6) < 0.3
+    mask[1, 2] = True  # a vertex with no earlier vertex to link to
+    logits_masked = logits.masked_fill(mask, float("-inf"))
     noise = torch.randn(3, 4, 6, 5)
     with_grad = straight_through_topk(logits_masked, noise)
     with torch.no_grad():
@@ -216,6 +218,8 @@ def test_without_autograd_the_neighbourhood_is_the_hard_union_of_the_draws():
     assert torch.equal(with_grad.detach(), without)
     assert set(without.unique().tolist()) <= {0.0, 1.0}
     picked = (logits_masked[..., None] + noise).argmax(dim=2)  # (B, T, K)
-    for b, t in ((0, 0), (2, 3)):
-        if torch.isfinite(logits_masked[b, t]).any():
-            assert set(without[b, t].nonzero().flatten().tolist()) == set(picked[b, t].tolist())
+    allowed = torch.isfinite(logits_masked).any(dim=-1)  # (B, T): rows with an edge to draw
+    assert allowed.any() and not allowed[1, 2]
+    for b, t in allowed.nonzero().tolist():
+        assert set(without[b, t].nonzero().flatten().tolist()) == set(picked[b, t].tolist())
+    assert (without[~allowed] == 0).all()
