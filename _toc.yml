@@ -19,6 +19,7 @@ chapters:
   - file: book/chapters/a2_navigation_runs
   - file: book/chapters/a3_concentration_runs
   - file: book/chapters/a4_memory_internals
+  - file: book/chapters/a5_cartpole_harness
   - file: book/notation
   - file: book/references
   - file: book/api
