@@ -14,6 +14,23 @@ def test_bench_runs_and_writes_its_results(tmp_path):
         assert result["step_latency"][key] > 0
     assert result["gcm_vs_lstm"]["gcm_over_lstm"] > 0
     assert [r["T"] for r in saved["dense_vs_sparse"]["rows"]] == [20, 60]
+    assert set(result["gcm_vs_lstm"]["parts"]) == set(bench.core._PARTS) and result["gcm_vs_lstm"]["units_over_lstm"] > 0
+
+
+def test_a_ppo_iteration_is_taken_apart_for_every_model_asked():
+    from gcmlite.bench.training import ppo_parts
+    result = ppo_parts(1, models=("mlp", "gcm"), stored=8)
+    assert set(result["seconds"]) == {"mlp rollout", "mlp update", "gcm rollout", "gcm update"}
+    assert result["iteration"]["gcm"] == result["seconds"]["gcm rollout"] + result["seconds"]["gcm update"]
+    assert result["ratio_to_mlp"]["mlp"] == 1.0
+
+
+def test_the_learned_prior_is_timed_alone_on_the_vertices_of_the_update(tmp_path):
+    out = tmp_path / "learned.json"
+    result = bench.main(["--learned", "--quick", "--out", str(out)])
+    saved = json.loads(out.read_text())
+    assert set(saved["seconds"]) == {"gcml update", "learned prior alone", "gcm update"}
+    assert result["prior_share_of_gcml"] == result["seconds"]["learned prior alone"] / result["seconds"]["gcml update"]
 
 
 # -- counting work: deterministic, so these are asserted exactly --------------------------------

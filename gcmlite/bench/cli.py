@@ -10,7 +10,7 @@ import torch
 
 from ..provenance import cpu_name, git_revision
 from . import __doc__ as DOC
-from .training import ppo_throughput, update_cost
+from .training import learned_update_parts, ppo_parts, ppo_throughput, update_cost
 from .core import FEATURES, HIDDEN, acting, compile_check, dense_vs_sparse, gcm_vs_lstm, step_latency
 
 
@@ -26,6 +26,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--steps", type=int, default=10_240, help="with --ppo: environment steps per timed run")
     parser.add_argument("--update", action="store_true",
                         help="instead: one PPO update of GCM and the LSTM, truncated segments against whole episodes")
+    parser.add_argument("--learned", action="store_true",
+                        help="instead: where GCML's update goes (the learned prior alone against the rest)")
     parser.add_argument("--lengths", type=int, nargs="+", default=[25, 50, 100, 200, 1000, 5000],
                         help="episode lengths T for the dense/sparse sweep")
     args = parser.parse_args(argv)
@@ -34,6 +36,8 @@ def main(argv=None) -> dict:
         return _main_ppo(args)
     if args.update:
         return _main_update(args)
+    if args.learned:
+        return _main_learned(args)
     repeats = 5 if args.quick else 25
     result = {
         "step_latency": step_latency(repeats),
@@ -73,6 +77,9 @@ def report(result: dict) -> None:
                   f"  GCM / LSTM = {w['gcm_over_lstm']:.2f}, unfused / LSTM = {w['unfused_over_lstm']:.2f}")
         if "parts" in r:
             print(f"   {'':14}as shares of GCM's pass: " + ", ".join(f"{k} {v:.2f}" for k, v in r["parts"].items()))
+        if "units_over_lstm" in r:
+            print(f"   {'':14}the layers' products and activations alone / LSTM = {r['units_over_lstm']:.2f}"
+                  " (the floor of this design)")
     print(f"3. acting, batch {a['batch']}, autograd off (median per step over {a['steps']} steps)")
     for name, sec in a["seconds"].items():
         print(f"   {name:<18} {sec * 1e6:9.1f} us")
@@ -142,4 +149,24 @@ def _main_update(args) -> dict:
         print(f"   {m:<6} {t[m + ' segment'] * 1e3:13.1f} ms {t[m + ' episode'] * 1e3:13.1f} ms   {ratio:6.2f}")
     r = result["lstm_over_gcm"]
     print(f"   LSTM / GCM: {r['segment']:.2f} on segments, {r['episode']:.2f} on whole episodes")
+    parts = ppo_parts(3 if args.quick else 15)
+    result["ppo_parts"] = parts
+    print("   a PPO iteration taken apart (median ms): rollout of 8 x 32 steps + update = iteration")
+    for m, it in parts["iteration"].items():
+        t = parts["seconds"]
+        print(f"   {m:<6} {t[m + ' rollout'] * 1e3:7.1f} + {t[m + ' update'] * 1e3:7.1f} = {it * 1e3:7.1f} ms"
+              f"   MLP / it = {parts['ratio_to_mlp'][m]:.2f}")
+    return _write(result, args.out)
+
+
+def _main_learned(args) -> dict:
+    result = learned_update_parts(3 if args.quick else 15)
+    result["config"] = _provenance(args)
+    t = result["seconds"]
+    print(f"5. one PPO update ({result['epochs']} gradient steps, {result['num_envs']} rows, a segment of "
+          f"{result['segment']} after {result['stored']} stored steps), |z| = 32 (median seconds)")
+    for name, sec in t.items():
+        print(f"   {name:<20} {sec * 1e3:9.1f} ms")
+    print(f"   the learned prior alone: {result['prior_share_of_gcml']:.2f} of GCML's update; GCML / GCM = "
+          f"{result['gcml_over_gcm']:.2f}, and {result['gcml_without_prior_over_gcm']:.2f} without the prior's part")
     return _write(result, args.out)

@@ -73,17 +73,22 @@ def gcm_vs_lstm(repeats: int, T: int = 200, B: int = 32) -> dict:
             "unfused_over_lstm": times["gcm unfused"] / times["lstm"],
             "with_loss": {"gcm_over_lstm": times["gcm with loss"] / times["lstm with loss"],
                           "unfused_over_lstm": times["gcm unfused with loss"] / times["lstm with loss"]},
-            "parts": {name: times[name] / times["gcm"] for name in _PARTS}}
+            "parts": {name: times[name] / times["gcm"] for name in _PARTS},
+            "units_over_lstm": times[_PARTS[3]] / times["lstm"]}
 
 
-_PARTS = ("graph layers alone", "one matmul (B*T, |z|) x (|z|, |z|)", "one sigmoid of (B, T, |z|)")
+_PARTS = ("graph layers alone", "one matmul (B*T, |z|) x (|z|, |z|)", "one sigmoid of (B, T, |z|)",
+          "products and activations alone")
 
 
 def _parts(gcm: GCM, x: torch.Tensor, dy: torch.Tensor) -> dict:
     """Where GCM's training pass goes: its two fused graph layers called directly (their
     forward and backward, without the call's checks, layout and state), and two of the units
     they are made of: one of the matrix products a layer runs up to six of (two forward, four
-    backward), and the sigmoid its tanh is made from."""
+    backward), and the sigmoid its tanh is made from; and all of the layers' products and
+    activations run back to back as plain tensor calls, the arithmetic no implementation of
+    these two layers can skip (without the look-back sums, the checks and the Python around
+    them)."""
     from ..core.fused import shifted_graph_conv
     B, T, F = x.shape
     H = dy.shape[-1]
@@ -99,7 +104,25 @@ def _parts(gcm: GCM, x: torch.Tensor, dy: torch.Tensor) -> dict:
                                    layer.neighbour.weight, weight, offsets)
         h.backward(dy)
 
-    return {_PARTS[0]: layers_alone, _PARTS[1]: lambda: a @ w, _PARTS[2]: lambda: torch.sigmoid(pre)}
+    sizes = [F] + [H] * len(layers)
+    inputs = [(torch.randn(B * T, f), torch.randn(B * T, f)) for f in sizes[:-1]]  # (new, a) of each layer
+    g_out = dy.reshape(B * T, H)
+
+    def units():
+        # What the layers cannot do without: per layer two products and the sigmoid forward;
+        # backward tanh's derivative, the weights' two products and the bias sum, and two
+        # more products for the input's gradient on every layer but the first.
+        for k, (layer, (new, agg)) in enumerate(zip(layers, inputs)):
+            y = torch.addmm(layer.root.bias, new, layer.root.weight.t(), beta=2, alpha=2)
+            y.addmm_(agg, layer.neighbour.weight.t(), alpha=2)
+            y = y.sigmoid_().mul_(2).sub_(1)
+            g = torch.ops.aten.tanh_backward(g_out, y)
+            new.t() @ g, agg.t() @ g, g.sum(0)
+            if k:
+                g @ layer.root.weight, g @ layer.neighbour.weight
+
+    return {_PARTS[0]: layers_alone, _PARTS[1]: lambda: a @ w, _PARTS[2]: lambda: torch.sigmoid(pre),
+            _PARTS[3]: units}
 
 
 def _vertices(gcm: GCM, x: torch.Tensor):

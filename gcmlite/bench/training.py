@@ -8,7 +8,7 @@ import gymnasium
 import torch
 
 from ..experiments.sweeps import HARNESS_VARIANTS
-from ..rl import PPOConfig, make_agent, train
+from ..rl import Carry, PPOConfig, collect, make_agent, make_envs, train
 from .core import HIDDEN
 from .measure import median_times
 
@@ -65,3 +65,87 @@ def update_cost(repeats: int, models=("gcm", "lstm"), segment: int = 32, episode
     return {"seconds": times, "segment": segment, "episode": episode, "num_envs": num_envs, "epochs": epochs,
             "episode_over_segment": {m: times[f"{m} episode"] / times[f"{m} segment"] for m in models},
             "lstm_over_gcm": {k: times[f"lstm {k}"] / times[f"gcm {k}"] for k in ("segment", "episode")}}
+
+
+def learned_update_parts(repeats: int, segment: int = 32, stored: int = 168, num_envs: int = 8,
+                         epochs: int = 20) -> dict:
+    """Where GCML's update goes. One update as :func:`update_cost` times it (a ``segment``
+    replayed from a state holding ``stored`` steps of the episode) for GCM with the learned
+    prior and with the temporal prior, and, on the same vertices, the learned prior's own part
+    alone: phi over every (new vertex, earlier vertex) pair and the straight-through top-K,
+    forward and backward, ``epochs`` times. Rounds interleave the three."""
+    from ..core.graph import build_vertices
+    env = gymnasium.make("gcmlite/StatelessCartPole-v0")
+    fns, x = {}, torch.randn(num_envs, segment, 2)
+    for m in ("gcml", "gcm"):
+        torch.manual_seed(0)
+        agent = make_agent(PPOConfig(memory=m, hidden_size=HIDDEN), env)
+        optimizer = torch.optim.Adam(agent.parameters(), lr=1e-4, eps=1e-5)
+        with torch.no_grad():
+            _, _, state = agent.heads(torch.randn(num_envs, stored, 2))
+
+        def update(agent=agent, optimizer=optimizer, state=state):
+            for _ in range(epochs):
+                logits, value, _ = agent.heads(x, state)
+                loss = logits.logsumexp(-1).mean() + value.square().mean()
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+
+        fns[f"{m} update"] = update
+        if m == "gcml":
+            prior = agent.memory.prior
+            start = torch.zeros(num_envs, segment, dtype=torch.bool)
+            v, _ = build_vertices(state, x, start)
+            dw = torch.randn(num_envs, segment, v.num_columns)
+
+            def prior_alone(prior=prior, v=v, dw=dw):
+                for _ in range(epochs):
+                    prior.zero_grad()
+                    (prior.dense(v) * dw).sum().backward()
+
+            fns["learned prior alone"] = prior_alone
+    times = median_times(fns, repeats)
+    return {"seconds": times, "segment": segment, "stored": stored, "num_envs": num_envs, "epochs": epochs,
+            "prior_share_of_gcml": times["learned prior alone"] / times["gcml update"],
+            "gcml_over_gcm": times["gcml update"] / times["gcm update"],
+            "gcml_without_prior_over_gcm": (times["gcml update"] - times["learned prior alone"]) / times["gcm update"]}
+
+
+def ppo_parts(repeats: int, models=("mlp", "lstm", "gcm", "gcml"), segment: int = 32, stored: int = 168,
+              epochs: int = 20) -> dict:
+    """A PPO iteration of :func:`ppo_throughput` taken apart, for each model: one rollout
+    (``collect``: 32 steps of the 8 environments, one memory step per environment step, with
+    the environments' own cost) and one update as :func:`update_cost` times it (``epochs``
+    gradient steps on the 8 rows, a ``segment`` replayed after ``stored`` steps of the episode).
+    Rounds interleave every part of every model."""
+    fns = {}
+    for m in models:
+        config = PPOConfig(memory=m, hidden_size=HIDDEN, progress=False)
+        vec = make_envs(config)
+        torch.manual_seed(0)
+        agent = make_agent(config, vec.envs[0])
+        optimizer = torch.optim.Adam(agent.parameters(), lr=1e-4, eps=1e-5)
+        carry = [Carry.begin(agent, vec, 0)]
+        sampler = torch.Generator().manual_seed(0)
+
+        def rollout(agent=agent, vec=vec, carry=carry, sampler=sampler, config=config):
+            _, carry[0], _ = collect(agent, vec, carry[0], config.num_steps, sampler, config.reward_scale, config.gamma)
+
+        with torch.no_grad():
+            _, _, state = agent.heads(torch.randn(config.num_envs, stored, 2))
+        x = torch.randn(config.num_envs, segment, 2)
+
+        def update(agent=agent, optimizer=optimizer, x=x, state=state):
+            for _ in range(epochs):
+                logits, value, _ = agent.heads(x, state)
+                loss = logits.logsumexp(-1).mean() + value.square().mean()
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+
+        fns[f"{m} rollout"], fns[f"{m} update"] = rollout, update
+    times = median_times(fns, repeats)
+    iteration = {m: times[f"{m} rollout"] + times[f"{m} update"] for m in models}
+    return {"seconds": times, "iteration": iteration, "segment": segment, "stored": stored, "epochs": epochs,
+            "ratio_to_mlp": {m: iteration["mlp"] / iteration[m] for m in models} if "mlp" in models else {}}
