@@ -199,7 +199,7 @@ CONCENTRATION_MODELS = {
 
 #: The concentration game: numbers of cards, models, seeds and steps at each scale.
 CONCENTRATION = {
-    "quick": {"cards": (8,), "models": ("gcm_identity", "gcm_temporal"), "seeds": (0,), "total_steps": 200_000},
+    "quick": {"cards": (8,), "models": ("gcm_identity", "gcm_temporal"), "seeds": (0,), "total_steps": 100_000},
     "book": {"cards": (8, 10, 12), "models": ("gcm_identity", "gcm_temporal", "mlp", "lstm", "gtrxl", "gcml",
                                              "gcm_identity_mean"),
              "seeds": (0, 1, 2), "total_steps": 1_000_000},
@@ -241,7 +241,7 @@ NAVIGATION_MODELS = {
     **{m: {"memory": m} for m in ("mlp", "lstm", "gru", "gtrxl", "dnc")},
 }
 NAVIGATION = {
-    "quick": {"sizes": (16,), "models": ("gcm_spatial", "gcm_empty"), "seeds": (0,), "total_steps": 100_000},
+    "quick": {"sizes": (16,), "models": ("gcm_spatial", "gcm_empty"), "seeds": (0,), "total_steps": 50_000},
     "book": {"sizes": (8, 16, 32), "models": ("gcm_empty", "gcm_dense", "gcm_temporal", "gcm_spatial", "gcm_learned",
                                              "gcm_flatlocal", "gcm_flatglobal", "mlp", "lstm", "gtrxl",
                                              "gcm_spatial_1m"),
