@@ -76,6 +76,20 @@ def test_floors_lie_below_ceilings_and_are_written_with_their_provenance(tmp_pat
     assert places["perfect"]["mean"] == pytest.approx(expected)
     assert set(nav["cost_scan"]) == {str(c) for c in floors.COST_SCAN}
     assert set(nav["places"]["reactive"]) == {"clear", "turn_prob"}
+    # the places floor copied into what the agents see, on the same episodes, once per seed
+    monkeypatch.setattr(floors, "SIGHT_GAMES", 2)
+    monkeypatch.setattr(floors, "SIGHT_STEPS", 3)
+    monkeypatch.setattr(floors, "SIGHT_SEEDS", (0, 1))
+    floors.main(["sight", "--episodes", "2", "--out", str(tmp_path)])
+    sight = json.loads((tmp_path / "sight.json").read_text())
+    assert sight["reactive"] == nav["places"]["reactive"] and set(sight["copies"]) == {"0", "1"}
+    assert sight["players"]["memoryless"]["returns"] == places["memoryless"]["returns"][:2]
+    assert sight["players"]["copy"]["episodes"] == 4
+
+
+def test_the_sight_floor_needs_the_navigation_floor_first(tmp_path):
+    with pytest.raises(FileNotFoundError, match="floors navigation"):
+        floors.sight_floors(2, out=tmp_path)
 
 
 def test_a_missing_floors_file_names_the_command(tmp_path, monkeypatch):
@@ -86,8 +100,8 @@ def test_a_missing_floors_file_names_the_command(tmp_path, monkeypatch):
 
 def test_the_command_runs_every_experiment_by_default_and_refuses_unknown_ones(tmp_path, monkeypatch):
     ran = []
-    monkeypatch.setattr(floors, "FLOORS", {"a": lambda n: ran.append("a") or {"players": {}},
-                                           "b": lambda n: ran.append("b") or {"players": {}}})
+    monkeypatch.setattr(floors, "FLOORS", {"a": lambda n, out: ran.append("a") or {"players": {}},
+                                           "b": lambda n, out: ran.append("b") or {"players": {}}})
     floors.main(["--out", str(tmp_path)])
     assert ran == ["a", "b"] and (tmp_path / "b.json").exists()
     with pytest.raises(SystemExit):

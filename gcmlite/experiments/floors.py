@@ -3,6 +3,7 @@ perfect memory, on the same episodes.
 
     python -m gcmlite.experiments.floors                # every experiment: data/floors/<experiment>.json
     python -m gcmlite.experiments.floors navigation     # one
+    python -m gcmlite.experiments.floors sight          # after navigation: its floor copied into what agents see
 
 A comparison of memories means something only where these two lines lie far apart. The floor
 is the best memoryless player we could write (a trained MLP, whose results are in the runs'
@@ -30,6 +31,7 @@ EPISODES = {"cartpole": 100, "concentration": 500, "navigation": 50}
 TUNE_EPISODES = 30
 REACTIVE_GRID = {"clear": (0.6, 1.0, 1.5), "turn_prob": (0.05, 0.1, 0.15, 0.2, 0.3)}
 COST_SCAN = (0.0, 0.005, 0.01, 0.015, 0.02)  # revisit costs the navigation file also scores
+SIGHT_GAMES, SIGHT_STEPS, SIGHT_SEEDS = 100, 1000, (0, 1, 2)  # the floor's copy: games, cloning steps, seeds
 
 
 def gap_closed(model: float, floor: float, ceiling: float) -> float:
@@ -52,7 +54,7 @@ def _summary(returns, **more) -> dict:
             **more, "returns": [round(float(x), 6) for x in r]}
 
 
-def cartpole_floors(episodes: int | None = None) -> dict:
+def cartpole_floors(episodes: int | None = None, out=None) -> dict:
     """Stateless CartPole: random pushes, the memoryless lean policy, two steps of perfect memory."""
     from ..worlds.cartpole import DifferencePolicy, lean_policy, play_scripted
 
@@ -64,7 +66,7 @@ def cartpole_floors(episodes: int | None = None) -> dict:
     return {"players": {k: _summary(play_scripted(p, n, seed=SEED), player=about[k]) for k, p in players.items()}}
 
 
-def concentration_floors(episodes: int | None = None, cards=(8, 10, 12)) -> dict:
+def concentration_floors(episodes: int | None = None, out=None, cards=(8, 10, 12)) -> dict:
     """The concentration game at each n: random play, SweepingPlayer, RememberingPlayer."""
     from ..rl.imitation import record_games
     from ..worlds.concentration import Concentration, RandomPlayer, RememberingPlayer, SweepingPlayer
@@ -81,7 +83,7 @@ def concentration_floors(episodes: int | None = None, cards=(8, 10, 12)) -> dict
     return out
 
 
-def navigation_floors(episodes: int | None = None) -> dict:
+def navigation_floors(episodes: int | None = None, out=None) -> dict:
     """Navigation: random actions, the best ReactivePlayer of REACTIVE_GRID (chosen on other
     episodes, per world), the ExplorerPlayer without and with its memory of places; scored
     under the paper's reward, under the "places" world's, and at every cost of COST_SCAN."""
@@ -120,7 +122,61 @@ def navigation_floors(episodes: int | None = None) -> dict:
             "cost_scan": {str(c): {k: v["mean"] for k, v in world(c)["players"].items()} for c in COST_SCAN}}
 
 
-FLOORS = {"cartpole": cartpole_floors, "concentration": concentration_floors, "navigation": navigation_floors}
+def sight_floors(episodes: int | None = None, out=None) -> dict:
+    """Is the places world's floor within the agents' sight? Its ReactivePlayer reads the depth
+    image; the agents read the VAE's code of it. The player (as navigation.json in ``out``, the
+    floors folder, default data/floors, chose it for that world) is copied by behaviour cloning from SIGHT_GAMES recorded games
+    into an MLP that sees what the agents see, SIGHT_STEPS minibatches, once per seed of
+    SIGHT_SEEDS, and each copy plays the floor's own episodes, sampling its actions."""
+    import torch
+
+    from ..memories import MLP
+    from ..rl.imitation import clone, record_games
+    from ..worlds.navigation import NavigationEnv, ReactivePlayer
+
+    path = Path(DATA / "floors" if out is None else out) / "navigation.json"
+    if not path.exists():
+        raise FileNotFoundError(f"the sight floor copies the navigation floor: run "
+                                f"`python -m gcmlite.experiments.floors navigation` first (no {path})")
+    floor = json.loads(path.read_text())["places"]
+    n = episodes or EPISODES["navigation"]
+    seeds, games, steps = SIGHT_SEEDS, SIGHT_GAMES, SIGHT_STEPS
+    world = NavigationEnv(**PLACES_WORLD)
+
+    class Reading:  # record_games hands a player the observation; this one reads the world
+        def __init__(self, seed):
+            self.player = ReactivePlayer(**floor["reactive"], seed=seed)
+
+        def act(self, obs):
+            return self.player.act(world)
+
+    player_seeds = itertools.count()
+    obs, actions, _ = record_games(world, lambda: Reading(next(player_seeds)), games, seed=7_000)
+    copies = {}
+    for s in seeds:
+        copy = clone(MLP(obs.shape[-1], 64), obs, actions, num_actions=3, steps=steps, seed=s)
+        pick, returns = torch.Generator().manual_seed(s), []
+        for g in range(n):
+            o, _ = world.reset(seed=SEED + g)
+            total, done = 0.0, False
+            while not done:
+                with torch.no_grad():
+                    logits = copy(torch.as_tensor(o)[None, None])[0][0, 0]
+                a = int(torch.multinomial(torch.softmax(logits, -1), 1, generator=pick))
+                o, r, terminated, truncated, _ = world.step(a)
+                total, done = total + r, terminated or truncated
+            returns.append(total)
+        copies[str(s)] = _summary(returns, player=f"the copy of clone seed {s}")
+    pooled = [r for c in copies.values() for r in c["returns"]]
+    memoryless = floor["players"]["memoryless"]
+    return {"world": "places", "reactive": floor["reactive"], "games": games, "steps": steps, "players": {
+        "memoryless": _summary(memoryless["returns"][:n], player=memoryless["player"]),
+        "copy": _summary(pooled, player="MLP(64) cloned from the memoryless player, on the agents' observations, "
+                                        f"{len(seeds)} clone seeds pooled")}, "copies": copies}
+
+
+FLOORS = {"cartpole": cartpole_floors, "concentration": concentration_floors, "navigation": navigation_floors,
+          "sight": sight_floors}
 
 
 def load_floors(experiment: str, data=None) -> dict:
@@ -135,7 +191,8 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description="Score each experiment's floor and ceiling players.")
     parser.add_argument("experiments", nargs="*", help=f"any of {', '.join(FLOORS)} (default: every one)")
     parser.add_argument("--episodes", type=int, default=None, help="episodes per player (default: EPISODES)")
-    parser.add_argument("--out", default=str(DATA / "floors"))
+    parser.add_argument("--out", default=str(DATA / "floors"), help="the folder of the floors files (the sight "
+                        "floor reads the navigation file there)")
     args = parser.parse_args(argv)
     unknown = sorted(set(args.experiments) - set(FLOORS))
     if unknown:
@@ -145,7 +202,7 @@ def main(argv=None) -> None:
     revision = git_revision()  # before the first file is written, which may be a tracked one
     for name in args.experiments or FLOORS:
         result = {"experiment": name, "seed": SEED, "git": revision, "cpu": cpu_name(),
-                  **FLOORS[name](args.episodes)}
+                  **FLOORS[name](args.episodes, out=out)}
         (out / f"{name}.json").write_text(json.dumps(result, indent=1) + "\n")
         print(f"{name}: {out / (name + '.json')}")
         for world, r in ([(name, result)] if "players" in result else
