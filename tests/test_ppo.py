@@ -411,3 +411,32 @@ def test_learned_obs_lets_the_learned_prior_read_the_observation():
         a = prior.dense(build_vertices(state, x, start)[0])
         b = prior.dense(build_vertices(state, shuffled, start)[0])
         assert torch.equal(a != 0, b != 0) == same
+
+
+def test_training_can_start_from_a_given_agent():
+    from gcmlite.rl import make_agent
+
+    config = PPOConfig(memory="gcm", seed=0, **SMALL)
+    env = gymnasium.make(config.env_id)
+    agent = make_agent(config, env)
+    with torch.no_grad():
+        agent.policy.bias.copy_(torch.tensor([3.0, -3.0]))  # a warm start that prefers one push
+    before = {k: v.clone() for k, v in agent.state_dict().items()}
+    result = train(config, agent=agent)
+    assert result["agent"] is agent and result["warm_start"] is True
+    assert any(not torch.equal(before[k], v) for k, v in agent.state_dict().items())  # trained on
+    fresh = train(config)
+    assert "warm_start" not in fresh and fresh["metrics"][0]["mean_return"] != result["metrics"][0]["mean_return"]
+
+
+def test_a_given_agent_must_fit_the_environment():
+    from gcmlite.memories import MLP
+    from gcmlite.rl import Agent
+
+    config = PPOConfig(memory="mlp", seed=0, **SMALL)
+    with pytest.raises(ValueError, match="3 actions"):
+        train(config, agent=Agent(MLP(2, 8), 3))
+    with pytest.raises(ValueError, match="reads 5 features"):
+        train(config, agent=Agent(MLP(5, 8), 2))
+    with pytest.raises(TypeError, match="gcmlite.rl.Agent"):
+        train(config, agent=MLP(2, 8))

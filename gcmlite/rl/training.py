@@ -13,20 +13,22 @@ import torch
 from torch import nn
 
 from ..provenance import cpu_name, git_revision
-from .agent import make_agent
+from .agent import Agent, make_agent
 from .config import REPLAYS, SMOOTHING_EPISODES, PPOConfig
 from .rollout import Carry, collect, make_envs, replay_rows, segment_advantages
 
 
 def train(config: PPOConfig, out: str | Path | None = None, revision: str | None = None,
-          on_iteration: Callable[[dict], None] | None = None) -> dict:
+          on_iteration: Callable[[dict], None] | None = None, agent: Agent | None = None) -> dict:
     """Train an agent; returns (and writes to ``out`` as JSON) the config, the git revision, the
     torch version, the processor (see :func:`gcmlite.provenance.cpu_name`) and one row of metrics per iteration.
     The trained agent is in ``result["agent"]``; with ``out``, its weights (and its running
     normalisation statistics) are also written beside the JSON (same name, ``.pt``; see
     :func:`load_agent`). ``revision``: that of the code running, if the caller read it when
     the code was loaded. ``on_iteration``: called with each iteration's row of metrics as it
-    is recorded (a sweep's progress display uses it)."""
+    is recorded (a sweep's progress display uses it). ``agent``: train this agent on (a warm
+    start, such as a behaviour clone's weights copied in) instead of a fresh one from
+    ``config``; it must fit the environment, and the results record that it was given."""
     revision = revision or git_revision()  # of the code that runs, taken before it does
     if config.replay not in REPLAYS:
         raise ValueError(f"unknown replay {config.replay!r}; choose one of {REPLAYS}")
@@ -38,7 +40,11 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
     torch.set_num_threads(config.threads)
     vec = make_envs(config)
     torch.manual_seed(config.seed)  # after the environments, whatever they load, so the agent's init is the seed's
-    agent = make_agent(config, vec.envs[0])
+    given = agent is not None
+    if agent is None:
+        agent = make_agent(config, vec.envs[0])
+    else:
+        _check_given(agent, vec.envs[0])
     optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate, eps=1e-5)
     sampler = torch.Generator().manual_seed(config.seed)
     N, T = config.num_envs, config.num_steps
@@ -109,12 +115,27 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
         bar.close()
     vec.close()
     result = {"config": asdict(config), "git": revision, "torch": torch.__version__, "cpu": cpu_name(), "metrics": rows}
+    if given:
+        result["warm_start"] = True  # the run began from a given agent, not from config's initialisation
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Path(out).write_text(json.dumps(result, indent=1) + "\n")
         torch.save(agent.state_dict(), Path(out).with_suffix(".pt"))  # the trained agent, beside its metrics
     result["agent"] = agent
     return result
+
+
+def _check_given(agent, env) -> None:
+    """A given agent must be an Agent whose memory reads the environment's observations and
+    whose policy head has its actions."""
+    if not isinstance(agent, Agent):
+        raise TypeError(f"agent must be a gcmlite.rl.Agent (make_agent builds one); got {type(agent).__name__}")
+    size, actions = int(np.prod(env.observation_space.shape)), int(env.action_space.n)
+    if agent.policy.out_features != actions:
+        raise ValueError(f"the given agent has {agent.policy.out_features} actions; the environment has {actions}")
+    if getattr(agent.memory, "input_size", size) != size:
+        raise ValueError(f"the given agent's memory reads {agent.memory.input_size} features; "
+                         f"the environment's observations have {size}")
 
 
 def _ppo_loss(agent, optimizer, config, kl_coef, logits, value, idx, seq, adv, ret, kl_limit=math.inf) -> dict:
