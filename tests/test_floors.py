@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from gcmlite.experiments import floors
 from gcmlite.worlds.concentration import FLIP, RIGHT, SweepingPlayer, obs_layout
@@ -85,6 +86,10 @@ def test_floors_lie_below_ceilings_and_are_written_with_their_provenance(tmp_pat
     assert sight["reactive"] == nav["places"]["reactive"] and set(sight["copies"]) == {"0", "1"}
     assert sight["players"]["memoryless"]["returns"] == places["memoryless"]["returns"][:2]
     assert sight["players"]["copy"]["episodes"] == 4
+    # the same copies again, whatever the global generator holds
+    torch.manual_seed(123)
+    again = floors.sight_floors(2, out=tmp_path)
+    assert again["copies"] == sight["copies"]
 
 
 def test_the_sight_floor_needs_the_navigation_floor_first(tmp_path):

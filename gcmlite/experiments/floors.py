@@ -154,6 +154,7 @@ def sight_floors(episodes: int | None = None, out=None) -> dict:
     obs, actions, _ = record_games(world, lambda: Reading(next(player_seeds)), games, seed=7_000)
     copies = {}
     for s in seeds:
+        torch.manual_seed(s)  # the copy's initial weights: the seed's, whatever ran before
         copy = clone(MLP(obs.shape[-1], 64), obs, actions, num_actions=3, steps=steps, seed=s)
         pick, returns = torch.Generator().manual_seed(s), []
         for g in range(n):
