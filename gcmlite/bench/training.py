@@ -35,6 +35,28 @@ def ppo_throughput(repeats: int, steps: int = 10_240, models=("mlp", "lstm", "gr
     return out
 
 
+def _update(agent, x: torch.Tensor, state, epochs: int, segment: int):
+    """One PPO-shaped update to time: ``epochs`` Adam steps on the memory's replay of ``x``
+    (N, L, 2) from ``state``, a loss on the last ``segment`` steps' logits and values."""
+    optimizer = torch.optim.Adam(agent.parameters(), lr=1e-4, eps=1e-5)
+
+    def update():
+        for _ in range(epochs):
+            logits, value, _ = agent.heads(x, state)
+            loss = logits[:, -segment:].logsumexp(-1).mean() + value[:, -segment:].square().mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+
+    return update
+
+
+def _mid_episode(agent, num_envs: int, stored: int):
+    """The agent's memory state after ``stored`` steps of random CartPole-sized inputs."""
+    with torch.no_grad():
+        return agent.heads(torch.randn(num_envs, stored, 2))[2]
+
+
 def update_cost(repeats: int, models=("gcm", "lstm"), segment: int = 32, episode: int = 200,
                 num_envs: int = 8, epochs: int = 20) -> dict:
     """Wall-clock of one PPO update (``epochs`` gradient steps on ``num_envs`` replayed rows,
@@ -46,21 +68,9 @@ def update_cost(repeats: int, models=("gcm", "lstm"), segment: int = 32, episode
     for m in models:
         torch.manual_seed(0)
         agent = make_agent(PPOConfig(memory=m, hidden_size=HIDDEN), env)
-        optimizer = torch.optim.Adam(agent.parameters(), lr=1e-4, eps=1e-5)
-        with torch.no_grad():
-            _, _, stored = agent.heads(torch.randn(num_envs, episode - segment, 2))  # the state mid-episode
+        stored = _mid_episode(agent, num_envs, episode - segment)
         for name, length, state in (("segment", segment, stored), ("episode", episode, None)):
-            x = torch.randn(num_envs, length, 2)
-
-            def update(agent=agent, optimizer=optimizer, x=x, state=state):
-                for _ in range(epochs):
-                    logits, value, _ = agent.heads(x, state)
-                    loss = logits[:, -segment:].logsumexp(-1).mean() + value[:, -segment:].square().mean()
-                    optimizer.zero_grad()
-                    loss.backward()
-                    optimizer.step()
-
-            fns[f"{m} {name}"] = update
+            fns[f"{m} {name}"] = _update(agent, torch.randn(num_envs, length, 2), state, epochs, segment)
     times = median_times(fns, repeats)
     return {"seconds": times, "segment": segment, "episode": episode, "num_envs": num_envs, "epochs": epochs,
             "episode_over_segment": {m: times[f"{m} episode"] / times[f"{m} segment"] for m in models},
@@ -80,19 +90,8 @@ def learned_update_parts(repeats: int, segment: int = 32, stored: int = 168, num
     for m in ("gcml", "gcm"):
         torch.manual_seed(0)
         agent = make_agent(PPOConfig(memory=m, hidden_size=HIDDEN), env)
-        optimizer = torch.optim.Adam(agent.parameters(), lr=1e-4, eps=1e-5)
-        with torch.no_grad():
-            _, _, state = agent.heads(torch.randn(num_envs, stored, 2))
-
-        def update(agent=agent, optimizer=optimizer, state=state):
-            for _ in range(epochs):
-                logits, value, _ = agent.heads(x, state)
-                loss = logits.logsumexp(-1).mean() + value.square().mean()
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-
-        fns[f"{m} update"] = update
+        state = _mid_episode(agent, num_envs, stored)
+        fns[f"{m} update"] = _update(agent, x, state, epochs, segment)
         if m == "gcml":
             prior = agent.memory.prior
             start = torch.zeros(num_envs, segment, dtype=torch.bool)
@@ -125,26 +124,15 @@ def ppo_parts(repeats: int, models=("mlp", "lstm", "gcm", "gcml"), segment: int 
         vec = make_envs(config)
         torch.manual_seed(0)
         agent = make_agent(config, vec.envs[0])
-        optimizer = torch.optim.Adam(agent.parameters(), lr=1e-4, eps=1e-5)
         carry = [Carry.begin(agent, vec, 0)]
         sampler = torch.Generator().manual_seed(0)
 
         def rollout(agent=agent, vec=vec, carry=carry, sampler=sampler, config=config):
             _, carry[0], _ = collect(agent, vec, carry[0], config.num_steps, sampler, config.reward_scale, config.gamma)
 
-        with torch.no_grad():
-            _, _, state = agent.heads(torch.randn(config.num_envs, stored, 2))
-        x = torch.randn(config.num_envs, segment, 2)
-
-        def update(agent=agent, optimizer=optimizer, x=x, state=state):
-            for _ in range(epochs):
-                logits, value, _ = agent.heads(x, state)
-                loss = logits.logsumexp(-1).mean() + value.square().mean()
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-
-        fns[f"{m} rollout"], fns[f"{m} update"] = rollout, update
+        state = _mid_episode(agent, config.num_envs, stored)
+        fns[f"{m} rollout"] = rollout
+        fns[f"{m} update"] = _update(agent, torch.randn(config.num_envs, segment, 2), state, epochs, segment)
     times = median_times(fns, repeats)
     iteration = {m: times[f"{m} rollout"] + times[f"{m} update"] for m in models}
     return {"seconds": times, "iteration": iteration, "segment": segment, "stored": stored, "epochs": epochs,

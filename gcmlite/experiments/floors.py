@@ -124,13 +124,14 @@ def navigation_floors(episodes: int | None = None, out=None) -> dict:
 
 def sight_floors(episodes: int | None = None, out=None) -> dict:
     """Is the places world's floor within the agents' sight? Its ReactivePlayer reads the depth
-    image; the agents read the VAE's code of it. The player (as navigation.json in ``out``, the
-    floors folder, default data/floors, chose it for that world) is copied by behaviour cloning from SIGHT_GAMES recorded games
-    into an MLP that sees what the agents see, SIGHT_STEPS minibatches, once per seed of
-    SIGHT_SEEDS, and each copy plays the floor's own episodes, sampling its actions."""
+    image; the agents read the VAE's code of it. The player, as navigation.json in ``out`` (the
+    floors folder, default data/floors) chose it for that world, is copied by behaviour cloning
+    from SIGHT_GAMES recorded games into an MLP that sees what the agents see, SIGHT_STEPS
+    minibatches, once per seed of SIGHT_SEEDS; each copy plays the floor's own episodes,
+    sampling its actions."""
     import torch
 
-    from ..memories import MLP
+    from ..rl import PPOConfig, make_memory
     from ..rl.imitation import clone, record_games
     from ..worlds.navigation import NavigationEnv, ReactivePlayer
 
@@ -155,7 +156,8 @@ def sight_floors(episodes: int | None = None, out=None) -> dict:
     copies = {}
     for s in seeds:
         torch.manual_seed(s)  # the copy's initial weights: the seed's, whatever ran before
-        copy = clone(MLP(obs.shape[-1], 64), obs, actions, num_actions=3, steps=steps, seed=s)
+        mlp = make_memory(PPOConfig(memory="mlp", hidden_size=64), obs.shape[-1])  # sees what the agents see
+        copy = clone(mlp, obs, actions, num_actions=3, steps=steps, seed=s)
         pick, returns = torch.Generator().manual_seed(s), []
         for g in range(n):
             o, _ = world.reset(seed=SEED + g)
