@@ -185,3 +185,18 @@ def test_spatial_links_pairs_at_exactly_the_radius_whatever_the_float_rounding()
     assert all(t - 2 in far[t] for t in range(3, len(x), 2))  # t-2, t-1, t on one heading
     # and a pair clearly beyond the radius stays unlinked
     assert neighbours(g.SpatialPrior(0.2499, slice(0, 2)), x)[1] == []
+
+
+def test_the_causal_mask_is_made_once_per_call_and_shared_by_every_prior():
+    gcm = g.GCM(2, 4, g.TemporalPrior((1,)))
+    _, state = gcm(torch.randn(2, 3, 2))
+    start = torch.tensor([[False, True, False, False], [False] * 4])
+    v, _ = build_vertices(state, torch.randn(2, 4, 2), start)
+    mask = v.candidates()
+    assert v.candidates() is mask and v.candidates(self_edges=True) is v.candidates(True)
+    fresh, _ = build_vertices(state, v.new_obs, start)
+    assert torch.equal(mask, fresh._causal_mask(False))
+    assert torch.equal(v.candidates(True), fresh._causal_mask(True))
+    # a new vertex is its own candidate only when asked, and never a later one's
+    new_vs_new = lambda m: m[:, :, -4:].diagonal(dim1=1, dim2=2)  # (B, T): vertex t with itself
+    assert not new_vs_new(mask).any() and new_vs_new(v.candidates(True)).all()

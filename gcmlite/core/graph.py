@@ -247,6 +247,7 @@ class Vertices:
         self._time, self._episode = time, episode
         self._new_time = None
         self._layout = None  # (stored length (B,), starts (B, T)) to lay out time and episode from
+        self._candidates: dict[bool, Tensor] = {}  # see candidates()
 
     @property
     def time(self) -> Tensor:
@@ -296,7 +297,16 @@ class Vertices:
 
     def candidates(self, self_edges: bool = False) -> Tensor:
         """(B, T, M) bool: the causal past of each new vertex within its own episode,
-        i.e. the vertices i with 0 <= i < t of the paper's table (and i = t if asked)."""
+        i.e. the vertices i with 0 <= i < t of the paper's table (and i = t if asked).
+
+        Made once per Vertices and shared by every prior that asks (a union of priors and the
+        causality check all read it): treat it as read-only."""
+        self_edges = bool(self_edges)
+        if self_edges not in self._candidates:
+            self._candidates[self_edges] = self._causal_mask(self_edges)
+        return self._candidates[self_edges]
+
+    def _causal_mask(self, self_edges: bool) -> Tensor:
         q = self.query_columns()
         same = self.episode[:, -self.num_new:, None] == self.episode[:, None, :]  # (B, T, M)
         valid = (self.episode >= 0)[:, None, :]
