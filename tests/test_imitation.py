@@ -57,3 +57,78 @@ def test_bad_input():
         clone(GCM(3, 4), obs, torch.zeros(2, 5), 3)
     with pytest.raises(ValueError, match="num_games"):
         record_games(Concentration(4), lambda: Always(0), 0)
+
+
+# -- warm starts: PPO from a clone of a scripted player -------------------------------------
+import gymnasium  # noqa: E402
+
+from gcmlite.rl import PPOConfig, make_agent, train  # noqa: E402
+from gcmlite.rl.imitation import WARM_PLAYERS, warm_start  # noqa: E402
+from gcmlite.worlds import CONCENTRATION  # noqa: E402
+
+WARM = {"player": "remembering", "games": 200, "steps": 300}
+
+
+def _warm_config(**fields):
+    return PPOConfig(env_id=CONCENTRATION, env_kwargs={"num_cards": 4}, memory="gcm", gcm_prior="identity",
+                     gcm_aggregation="mean", hidden_size=16, progress=False, **fields)
+
+
+def _agreement(agent, env, seed):
+    """The share of a RememberingPlayer's actions that the agent's greedy policy takes, on
+    games the player plays."""
+    obs, actions, _ = record_games(env, lambda: RememberingPlayer(4), 30, seed=seed)
+    with torch.no_grad():
+        logits, _, _ = agent(obs)
+    valid = actions != IGNORE
+    return float((logits.argmax(-1) == actions)[valid].float().mean())
+
+
+def test_a_warm_start_clones_the_player_into_the_agent():
+    config = _warm_config(warm_start=WARM)
+    env = gymnasium.make(config.env_id, **config.env_kwargs)
+    torch.manual_seed(0)
+    fresh = make_agent(config, env)
+    before = _agreement(fresh, env, seed=50_000)
+    summary = warm_start(fresh, env, config.warm_start, seed=0)
+    after = _agreement(fresh, env, seed=50_000)
+    assert after > 0.85 and after > before + 0.3, (before, after)
+    assert summary["player_return"] == pytest.approx(1.0) and summary["clone_loss"] < 0.5
+    # the agent's normaliser holds the recorded observations' statistics (the played steps only)
+    obs, actions, _ = record_games(env, lambda: RememberingPlayer(4), WARM["games"], seed=summary["games_seed"])
+    played = obs[actions != IGNORE].double()
+    assert torch.allclose(fresh.obs_norm.mean, played.mean(0), atol=1e-4)
+
+
+def test_train_starts_from_the_warm_start_and_records_it():
+    # One iteration with a zero step size: PPO changes nothing, so the trained agent is the clone.
+    config = _warm_config(warm_start=WARM, total_steps=8 * 32, learning_rate=0.0)
+    result = train(config)
+    env = gymnasium.make(config.env_id, **config.env_kwargs)
+    assert _agreement(result["agent"], env, seed=50_000) > 0.85
+    assert result["warm_start"]["player"] == "remembering" and result["config"]["warm_start"] == WARM
+    again = train(config)
+    assert [r["return_100"] for r in again["metrics"]] == [r["return_100"] for r in result["metrics"]]
+
+
+def test_warm_start_bad_input():
+    env = gymnasium.make(CONCENTRATION, num_cards=4)
+    agent = make_agent(_warm_config(), env)
+    with pytest.raises(ValueError, match="unknown warm-start player 'perfect'.*remembering"):
+        warm_start(agent, env, {"player": "perfect"})
+    with pytest.raises(ValueError, match="warm_start needs a 'player'"):
+        warm_start(agent, env, {"games": 10})
+    with pytest.raises(ValueError, match="unknown warm_start keys \\['gamse'\\]"):
+        warm_start(agent, env, {"player": "remembering", "gamse": 10})
+    with pytest.raises(ValueError, match="games must be >= 1"):
+        warm_start(agent, env, {"player": "remembering", "games": 0})
+    with pytest.raises(ValueError, match="unknown warm-start player"):
+        train(_warm_config(warm_start={"player": "nobody"}, total_steps=256))
+    assert set(WARM_PLAYERS) >= {"remembering", "reactive"}
+
+
+def test_train_takes_an_agent_or_a_warm_start_not_both():
+    config = _warm_config(warm_start=WARM, total_steps=256)
+    agent = make_agent(_warm_config(), gymnasium.make(CONCENTRATION, num_cards=4))
+    with pytest.raises(ValueError, match="either an agent or config.warm_start"):
+        train(config, agent=agent)

@@ -46,6 +46,10 @@ class PPOConfig:
     learned_obs: bool = False
     """the learned prior's phi also reads the two observations, so edges can depend on what was
     seen; False: positional encodings only, as the paper's Eq. (10)"""
+    warm_start: dict | None = None
+    """start PPO from a behaviour clone of a scripted player instead of a fresh agent: e.g.
+    {"player": "reactive", "kwargs": {"clear": 1.0}, "games": 100, "steps": 1000} (see
+    gcmlite.rl.imitation.warm_start); None: a fresh agent"""
     seed: int = 0
     """seeds the environments, the networks and the action sampling"""
     total_steps: int = 300_000

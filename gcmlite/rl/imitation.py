@@ -13,6 +13,10 @@ PPO will make it play well; if it can, a weak PPO result is a matter of optimisa
     agent = clone(GCM(obs.shape[-1], 32, prior), obs, actions, num_actions=3, steps=1500)
     scores = play(agent, env, 100, seed=10_000)
 
+A clone can also start PPO (a warm start, ``PPOConfig.warm_start``): :func:`warm_start` clones
+one of the :data:`WARM_PLAYERS` into an agent's memory and policy head, so that training begins
+from the player's competence rather than from a uniform policy.
+
 Episodes of different lengths are padded at the end with zero observations and an ignored
 action; the memories are causal, so the padding never changes the steps before it.
 """
@@ -24,7 +28,7 @@ import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["record_games", "clone", "play", "IGNORE"]
+__all__ = ["record_games", "clone", "play", "warm_start", "WARM_PLAYERS", "IGNORE"]
 
 IGNORE = -100  # the padded action: cross_entropy's ignore_index
 
@@ -110,3 +114,69 @@ def play(agent: Clone, env, num_games: int, seed: int = 0) -> np.ndarray:
             total, done = total + float(reward), terminated or truncated
         returns.append(total)
     return np.array(returns)
+
+
+# -- warm starts ---------------------------------------------------------------------------
+class _Reads:
+    """Adapts a player that reads the world (``act(env)``, as the navigation players do) to
+    :func:`record_games`, which hands a player the observation."""
+
+    def __init__(self, env, player):
+        self.env, self.player = env, player
+
+    def act(self, obs):
+        return self.player.act(self.env)
+
+
+def _reactive(env, seed, **kwargs):
+    from ..worlds.navigation import ReactivePlayer
+
+    return _Reads(env, ReactivePlayer(**kwargs, seed=seed))
+
+
+def _remembering(env, seed, **kwargs):
+    from ..worlds.concentration import RememberingPlayer
+
+    return RememberingPlayer(env.unwrapped.num_cards, **kwargs)
+
+
+#: Scripted players a warm start can clone: name -> (env, seed, **kwargs) -> player. "reactive"
+#: is navigation's memoryless walker (kwargs: clear, turn_prob); "remembering" is the
+#: concentration game's player with perfect memory.
+WARM_PLAYERS = {"reactive": _reactive, "remembering": _remembering}
+WARM_DEFAULTS = {"games": 100, "steps": 1000, "games_seed": 7_000}
+
+
+def warm_start(agent, env, spec: dict, seed: int = 0) -> dict:
+    """Clone a scripted player into ``agent`` (a :class:`gcmlite.rl.Agent`), in place: record
+    ``spec["games"]`` games of the player ``spec["player"]`` (one of :data:`WARM_PLAYERS`, built
+    with the keyword arguments ``spec["kwargs"]``) on env seeds ``games_seed``, ...; fold their observations into
+    the agent's observation normaliser, if it has one, so the clone reads what PPO's rollouts
+    will; then train the agent's memory and policy head by :func:`clone` for ``spec["steps"]``
+    minibatches (clone seed ``seed``). The value head is left as it was. Returns a summary: the
+    player, its mean return on the recorded games, and the clone's final loss."""
+    spec = dict(spec)
+    if "player" not in spec:
+        raise ValueError(f"warm_start needs a 'player', one of {sorted(WARM_PLAYERS)}; got {spec}")
+    name = spec.pop("player")
+    if name not in WARM_PLAYERS:
+        raise ValueError(f"unknown warm-start player {name!r}; choose one of {sorted(WARM_PLAYERS)}")
+    settings = {k: spec.pop(k, v) for k, v in WARM_DEFAULTS.items()}
+    player_kwargs = spec.pop("kwargs", {})
+    if spec:
+        raise ValueError(f"unknown warm_start keys {sorted(spec)}; it takes player, kwargs and {sorted(WARM_DEFAULTS)}")
+    if settings["games"] < 1:
+        raise ValueError(f"warm_start: games must be >= 1; got {settings['games']}")
+    make = WARM_PLAYERS[name]
+    seeds = iter(range(10**9))
+    obs, actions, returns = record_games(env, lambda: make(env, next(seeds), **player_kwargs), settings["games"],
+                                         seed=settings["games_seed"])
+    if agent.obs_norm is not None:
+        agent.obs_norm.update(obs[actions != IGNORE])  # the played steps, not the padding
+    inputs = agent.normalize(obs)
+    copy = clone(agent.memory, inputs, actions, num_actions=agent.policy.out_features, steps=settings["steps"],
+                 seed=seed)
+    agent.policy.load_state_dict(copy.policy.state_dict())
+    agent.train()  # clone() left the shared memory in eval mode
+    return {"player": name, "player_return": float(np.mean(returns)),
+            "clone_loss": float(np.mean(copy.losses[-50:])), **settings}

@@ -8,6 +8,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
 
+import gymnasium
 import numpy as np
 import torch
 from torch import nn
@@ -28,7 +29,9 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
     the code was loaded. ``on_iteration``: called with each iteration's row of metrics as it
     is recorded (a sweep's progress display uses it). ``agent``: train this agent on (a warm
     start, such as a behaviour clone's weights copied in) instead of a fresh one from
-    ``config``; it must fit the environment, and the results record that it was given."""
+    ``config``; it must fit the environment, and the results record that it was given. With
+    ``config.warm_start``, the fresh agent is first a behaviour clone of a scripted player
+    (:func:`gcmlite.rl.imitation.warm_start`), and the results record the clone's summary."""
     revision = revision or git_revision()  # of the code that runs, taken before it does
     if config.replay not in REPLAYS:
         raise ValueError(f"unknown replay {config.replay!r}; choose one of {REPLAYS}")
@@ -40,9 +43,16 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
     torch.set_num_threads(config.threads)
     vec = make_envs(config)
     torch.manual_seed(config.seed)  # after the environments, whatever they load, so the agent's init is the seed's
-    given = agent is not None
+    given, warm = agent is not None, None
+    if given and config.warm_start is not None:
+        raise ValueError("give either an agent or config.warm_start, not both")
     if agent is None:
         agent = make_agent(config, vec.envs[0])
+        if config.warm_start is not None:  # the clone's games on an environment of their own
+            from .imitation import warm_start
+
+            warm = warm_start(agent, gymnasium.make(config.env_id, **config.env_kwargs), config.warm_start,
+                              seed=config.seed)
     else:
         _check_given(agent, vec.envs[0])
     optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate, eps=1e-5)
@@ -117,6 +127,8 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
     result = {"config": asdict(config), "git": revision, "torch": torch.__version__, "cpu": cpu_name(), "metrics": rows}
     if given:
         result["warm_start"] = True  # the run began from a given agent, not from config's initialisation
+    elif warm is not None:
+        result["warm_start"] = warm  # the clone PPO began from: its player's return, its loss
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Path(out).write_text(json.dumps(result, indent=1) + "\n")
