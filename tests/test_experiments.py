@@ -106,6 +106,26 @@ def test_places_runs_train_in_the_places_world_where_they_decide_a_claim():
     assert len(paths) == len(runs)  # one file per run
 
 
+def test_places_harness_probes_differ_from_places_only_where_they_say():
+    import json
+
+    from gcmlite.experiments import sweeps
+
+    places = {(ex.label(c), c.seed): c for c in ex.places_runs("book") if c.hidden_size == 32}
+    runs = ex.places_harness_runs("book")
+    assert len(runs) == 3 * 4 * 3
+    assert {c.extra["subdir"] for c in runs} == set(sweeps.PLACES_HARNESS_VARIANTS)
+    for c in runs:
+        fields = sweeps.PLACES_HARNESS_VARIANTS[c.extra["subdir"]]
+        twin = places[(ex.label(c), c.seed)]
+        same = {k: v for k, v in vars(twin).items() if k not in fields and k != "extra"}
+        assert {k: getattr(c, k) for k in same} == same  # everything else as in the places sweep
+        assert all(getattr(c, k) == v for k, v in fields.items())
+    # the warm start clones the floor's player as the floors file chose it
+    floor = json.loads((ex.DATA / "floors" / "navigation.json").read_text())["places"]["reactive"]
+    assert sweeps.PLACES_REACTIVE == floor
+
+
 def test_the_revision_is_dirty_when_code_changes_not_when_data_does(tmp_path):
     import subprocess
 

@@ -30,10 +30,12 @@ from .runner import load_runs, main, run_all, run_path
 from .summaries import FINAL_ITERATIONS, confidence_band, curve, final_return, stability, steps_to_reach
 from .sweeps import (CARTPOLE, CARTPOLE_HARNESS, CARTPOLE_STABILITY, CARTPOLE_VALUE, CONCENTRATION,
                      CONCENTRATION_MODELS, EXPERIMENTS, FULL_CARTPOLE, HARNESS_VARIANTS, NAV_RADIUS, NAVIGATION,
-                     NAVIGATION_MODELS, PAPER_PPO, PAPER_VF_COEF, PLACES, PLACES_MODELS, PLACES_WORLD, REPLAY,
+                     NAVIGATION_MODELS, PAPER_PPO, PAPER_VF_COEF, PLACES, PLACES_HARNESS, PLACES_HARNESS_VARIANTS,
+                     PLACES_MODELS, PLACES_WORLD, REPLAY,
                      REVISIT_COST, RLLIB_DEFAULTS, SCALES, STABILITY_RUNS,
                      STABILITY_VARIANTS, base_config, cartpole_harness_runs, cartpole_runs, cartpole_stability_runs,
-                     cartpole_value_runs, concentration_runs, label, navigation_runs, places_runs, scale)
+                     cartpole_value_runs, concentration_runs, label, navigation_runs, places_harness_runs,
+                     places_runs, scale)
 
 __all__ = ["scale", "base_config", "PAPER_PPO", "RLLIB_DEFAULTS", "CARTPOLE", "cartpole_runs",
            "HARNESS_VARIANTS", "CARTPOLE_HARNESS", "cartpole_harness_runs", "FULL_CARTPOLE", "REPLAY",
@@ -41,7 +43,7 @@ __all__ = ["scale", "base_config", "PAPER_PPO", "RLLIB_DEFAULTS", "CARTPOLE", "c
            "CARTPOLE_VALUE", "cartpole_value_runs", "PAPER_VF_COEF", "SCALES", "EXPERIMENTS",
            "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs", "NAV_RADIUS",
            "NAVIGATION", "NAVIGATION_MODELS", "navigation_runs", "PLACES", "PLACES_MODELS", "PLACES_WORLD",
-           "REVISIT_COST", "places_runs", "run_all", "run_path", "label", "main",
+           "REVISIT_COST", "places_runs", "PLACES_HARNESS", "PLACES_HARNESS_VARIANTS", "places_harness_runs", "run_all", "run_path", "label", "main",
            "load_runs", "curve", "final_return", "FINAL_ITERATIONS", "confidence_band", "steps_to_reach",
            "stability", "DATA"]
 

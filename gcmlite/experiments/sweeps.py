@@ -295,7 +295,44 @@ def places_runs(scale_name: str | None = None, base: PPOConfig | None = None) ->
             for z, models in s["runs"].items() for m in models for seed in s["seeds"]]
 
 
+#: Does the harness decide the places results? Trained from scratch with the defaults, no model
+#: reaches the memoryless floor (Chapter 9), though the agents' observations hold what the floor's
+#: player reads (data/floors/sight.json). Variants of the harness, each naming the PPOConfig fields
+#: it sets; one folder per variant (data/places_harness/<variant>), |z| = 32:
+#: - "horizon": the paper's return for this experiment (gamma 0.99, GAE lambda 1: its navigation
+#:   and concentration configurations), where the defaults were chosen on CartPole (0.98, 0.8);
+#: - "warm": PPO started from a behaviour clone of the floor's own player (PLACES_REACTIVE, as the
+#:   floors file chose it), so that every model begins at the floor and only memory can lift it;
+#: - "warm_horizon": both.
+PLACES_REACTIVE = {"clear": 1.0, "turn_prob": 0.15}  # data/floors/navigation.json["places"]["reactive"]
+PLACES_WARM = {"player": "reactive", "kwargs": PLACES_REACTIVE, "games": 100, "steps": 1000}
+PLACES_HARNESS_VARIANTS = {
+    "horizon": {"gamma": 0.99, "gae_lambda": 1.0},
+    "warm": {"warm_start": PLACES_WARM},
+    "warm_horizon": {"gamma": 0.99, "gae_lambda": 1.0, "warm_start": PLACES_WARM},
+}
+PLACES_HARNESS = {
+    "quick": {"variants": ("horizon",), "models": ("mlp",), "seeds": (0,), "total_steps": 20_000},
+    "book": {"variants": tuple(PLACES_HARNESS_VARIANTS), "models": ("mlp", "lstm", "gcm_temporal", "gcm_spatial"),
+             "seeds": (0, 1, 2), "total_steps": 500_000},
+    "paper": {"variants": tuple(PLACES_HARNESS_VARIANTS), "models": tuple(PLACES_CORE), "seeds": (0, 1, 2),
+              "total_steps": 10_000_000},
+}
+
+
+def places_harness_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
+    """The places world's harness probes (``PLACES_HARNESS_VARIANTS``), at |z| = 32."""
+    name = scale_name or scale()
+    s = PLACES_HARNESS[name]
+    base = base or navigation_base(name, env_kwargs=dict(PLACES_WORLD))
+    return [replace(base, **PLACES_MODELS[m], **PLACES_HARNESS_VARIANTS[v], hidden_size=32, seed=seed,
+                    total_steps=s["total_steps"], progress=False,
+                    extra={"experiment": "places_harness", "scale": name, "label": m, "subdir": v})
+            for v in s["variants"] for m in s["models"] for seed in s["seeds"]]
+
+
 EXPERIMENTS = {"cartpole": cartpole_runs, "cartpole_harness": cartpole_harness_runs,
                "cartpole_stability": cartpole_stability_runs,
                "cartpole_value": cartpole_value_runs, "concentration": concentration_runs,
-               "navigation": navigation_runs, "places": places_runs}
+               "navigation": navigation_runs, "places": places_runs,
+               "places_harness": places_harness_runs}
