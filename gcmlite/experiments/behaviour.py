@@ -1,0 +1,121 @@
+"""What the places agents do with their steps.
+
+A return in the places world is 0.01 for every step that reaches new ground, less
+``REVISIT_COST`` for every forward step that reaches nothing new (onto ground already paid for,
+or into a wall). Two agents with the same return can walk very differently, so this module
+plays each trained agent of a folder, and the floor's own player, on the same episodes and
+counts what each step did: "new" (steps that were paid), "wasted" (forward steps that were
+not), "bumps" (into a wall) and "turns". Each agent is played twice: with its memory, and with
+its memory emptied before every step (``forget``), which shows what the memory is used for.
+
+    python -m gcmlite.experiments.behaviour            # writes data/behaviour/places.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..provenance import DATA, cpu_name, git_revision
+from .floors import SEED
+from .sweeps import PLACES_REACTIVE, PLACES_WORLD
+
+__all__ = ["COUNTS", "count_steps", "agent_behaviour", "places_behaviour", "FOLDERS", "EPISODES"]
+
+COUNTS = ("return", "new", "wasted", "bumps", "turns")
+EPISODES = 20  # per agent and per way of playing; env seeds SEED, SEED + 1, ... (the floors' first episodes)
+#: The folders of places agents that are played: the book-scale runs at |z| = 32 and the harness probes.
+FOLDERS = ("places/z32", "places_harness/horizon", "places_harness/warm", "places_harness/warm_horizon")
+
+
+def count_steps(env, act, reset, episodes: int = EPISODES, seed: int = SEED) -> dict[str, float]:
+    """Play ``episodes`` episodes (env seeds seed, seed + 1, ...): ``reset(episode_seed)``
+    before each, then ``act(obs) -> action`` every step. Returns the mean of each of COUNTS
+    per episode."""
+    from ..worlds.navigation import FORWARD
+
+    out = {k: [] for k in COUNTS}
+    for g in range(episodes):
+        obs, _ = env.reset(seed=seed + g)
+        reset(seed + g)
+        counts, done = dict.fromkeys(COUNTS, 0.0), False
+        while not done:
+            action = int(act(obs))
+            obs, reward, terminated, truncated, info = env.step(action)
+            paid = reward > 0
+            counts["return"] += float(reward)
+            counts["new"] += paid
+            counts["wasted"] += action == FORWARD and not paid
+            counts["bumps"] += bool(info["collided"])
+            counts["turns"] += action != FORWARD
+            done = terminated or truncated
+        for k, v in counts.items():
+            out[k].append(v)
+    return {k: float(np.mean(v)) for k, v in out.items()}
+
+
+def agent_behaviour(agent, env, forget: bool = False, episodes: int = EPISODES, seed: int = SEED) -> dict:
+    """:func:`count_steps` for a trained agent, sampling its actions (as in training; the
+    sampling seeded per episode). ``forget``: its memory is emptied before every step."""
+    import torch
+
+    memory = {}
+
+    def reset(s):
+        memory["state"], memory["sampler"] = agent.memory.initial_state(1), torch.Generator().manual_seed(s)
+
+    def act(obs):
+        with torch.no_grad():
+            state = agent.memory.initial_state(1) if forget else memory["state"]
+            logits, _, memory["state"] = agent(torch.as_tensor(obs, dtype=torch.float32)[None, None], state)
+        return torch.multinomial(torch.softmax(logits[0, 0], -1), 1, generator=memory["sampler"])
+
+    return count_steps(env, act, reset, episodes, seed)
+
+
+def places_behaviour(data=None, episodes: int = EPISODES) -> dict:
+    """The floor's reactive player and every agent found in FOLDERS under ``data`` (default
+    data/), with and without memory, on the same episodes of the places world."""
+    import torch
+
+    from ..rl import load_agent
+    from ..worlds.navigation import NavigationEnv, ReactivePlayer
+
+    torch.set_num_threads(1)
+    data = Path(DATA if data is None else data)
+    env = NavigationEnv(**PLACES_WORLD)
+    player = {}
+
+    def reset(s):
+        player["p"] = ReactivePlayer(**PLACES_REACTIVE, seed=s)
+
+    out = {"players": {"reactive": count_steps(env, lambda obs: player["p"].act(env), reset, episodes)},
+           "agents": {}}
+    for folder in FOLDERS:
+        for path in sorted((data / folder).glob("*.json")):
+            agent, _ = load_agent(path)
+            out["agents"][f"{folder}/{path.stem}"] = {
+                "memory": agent_behaviour(agent, env, False, episodes),
+                "forget": agent_behaviour(agent, env, True, episodes)}
+    return out
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description="Count what the places agents do with their steps.")
+    parser.add_argument("--episodes", type=int, default=EPISODES, help="episodes per agent and way of playing")
+    parser.add_argument("--out", default=str(DATA / "behaviour" / "places.json"))
+    args = parser.parse_args(argv)
+    revision = git_revision()
+    result = {"world": "places", "episodes": args.episodes, "seed": SEED, "git": revision, "cpu": cpu_name(),
+              "counts": "per episode: return; new = steps paid; wasted = forward steps not paid; bumps; turns",
+              **places_behaviour(episodes=args.episodes)}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {out}: the reactive player and {len(result['agents'])} agents")
+
+
+if __name__ == "__main__":
+    main()

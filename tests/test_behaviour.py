@@ -1,0 +1,37 @@
+"""Counting what navigation agents do with their steps (gcmlite.experiments.behaviour)."""
+import torch
+
+from gcmlite.experiments.behaviour import agent_behaviour, count_steps
+from gcmlite.experiments.sweeps import PLACES_WORLD
+from gcmlite.rl import PPOConfig, make_agent
+from gcmlite.worlds import navigation as nav
+
+
+def _world(steps=40):
+    return nav.NavigationEnv(encoder=lambda images: torch.zeros(len(images), nav.LATENT_SIZE),
+                             episode_steps=steps, **PLACES_WORLD)
+
+
+def test_every_step_is_counted_once():
+    env = _world()
+    walk = count_steps(env, lambda obs: nav.FORWARD, lambda s: None, episodes=3)
+    assert walk["turns"] == 0 and walk["new"] + walk["wasted"] == 40  # every step forward, paid or not
+    assert walk["bumps"] > 0 and walk["wasted"] >= walk["bumps"]  # a bump is a forward step not paid
+    assert abs(walk["return"] - (nav.AREA_REWARD * walk["new"] - PLACES_WORLD["revisit_cost"] * walk["wasted"])) < 1e-9
+    spin = count_steps(env, lambda obs: nav.LEFT, lambda s: None, episodes=3)
+    assert spin == {"return": 0.0, "new": 0.0, "wasted": 0.0, "bumps": 0.0, "turns": 40.0}
+
+
+def test_forgetting_changes_nothing_for_an_agent_without_memory_and_something_with():
+    env = _world()
+    for memory, same in (("mlp", True), ("lstm", False)):
+        torch.manual_seed(0)
+        agent = make_agent(PPOConfig(memory=memory, env_id=nav.NAVIGATION, env_kwargs=PLACES_WORLD), env)
+        with torch.no_grad():  # a strong recurrent weight, so the LSTM's memory matters
+            for name, p in agent.memory.named_parameters():
+                if "weight_hh" in name:
+                    p.mul_(20)
+        kept = agent_behaviour(agent, env, forget=False, episodes=3)
+        lost = agent_behaviour(agent, env, forget=True, episodes=3)
+        assert (kept == lost) == same, (memory, kept, lost)
+        assert kept == agent_behaviour(agent, env, forget=False, episodes=3)  # seeded per episode
