@@ -126,6 +126,21 @@ def test_places_harness_probes_differ_from_places_only_where_they_say():
     assert sweeps.PLACES_REACTIVE == floor
 
 
+def test_concentration_harness_probes_differ_from_the_sweep_only_in_the_return():
+    from gcmlite.experiments import sweeps
+
+    sweep = {(ex.label(c), c.env_kwargs["num_cards"], c.seed): c for c in ex.concentration_runs("book")}
+    runs = ex.concentration_harness_runs("book")
+    assert len(runs) == 4 * 3 and {c.extra["subdir"] for c in runs} == {"horizon_n8"}
+    for c in runs:
+        twin = sweep[(ex.label(c), c.env_kwargs["num_cards"], c.seed)]
+        fields = sweeps.CONCENTRATION_HARNESS_VARIANTS["horizon"]
+        assert (c.gamma, c.gae_lambda) == (0.99, 1.0) == (ex.PAPER_PPO["concentration"]["gamma"],
+                                                           ex.PAPER_PPO["concentration"]["gae_lambda"])
+        same = {k: v for k, v in vars(twin).items() if k not in fields and k != "extra"}
+        assert {k: getattr(c, k) for k in same} == same
+
+
 def test_the_revision_is_dirty_when_code_changes_not_when_data_does(tmp_path):
     import subprocess
 

@@ -29,19 +29,21 @@ from ..provenance import DATA
 from .runner import load_runs, main, run_all, run_path
 from .summaries import FINAL_ITERATIONS, confidence_band, curve, final_return, stability, steps_to_reach
 from .sweeps import (CARTPOLE, CARTPOLE_HARNESS, CARTPOLE_STABILITY, CARTPOLE_VALUE, CONCENTRATION,
+                     CONCENTRATION_HARNESS, CONCENTRATION_HARNESS_VARIANTS,
                      CONCENTRATION_MODELS, EXPERIMENTS, FULL_CARTPOLE, HARNESS_VARIANTS, NAV_RADIUS, NAVIGATION,
                      NAVIGATION_MODELS, PAPER_PPO, PAPER_VF_COEF, PLACES, PLACES_HARNESS, PLACES_HARNESS_VARIANTS,
                      PLACES_MODELS, PLACES_WORLD, REPLAY,
                      REVISIT_COST, RLLIB_DEFAULTS, SCALES, STABILITY_RUNS,
                      STABILITY_VARIANTS, base_config, cartpole_harness_runs, cartpole_runs, cartpole_stability_runs,
-                     cartpole_value_runs, concentration_runs, label, navigation_runs, places_harness_runs,
-                     places_runs, scale)
+                     cartpole_value_runs, concentration_harness_runs, concentration_runs, label, navigation_runs,
+                     places_harness_runs, places_runs, scale)
 
 __all__ = ["scale", "base_config", "PAPER_PPO", "RLLIB_DEFAULTS", "CARTPOLE", "cartpole_runs",
            "HARNESS_VARIANTS", "CARTPOLE_HARNESS", "cartpole_harness_runs", "FULL_CARTPOLE", "REPLAY",
            "STABILITY_VARIANTS", "STABILITY_RUNS", "CARTPOLE_STABILITY", "cartpole_stability_runs",
            "CARTPOLE_VALUE", "cartpole_value_runs", "PAPER_VF_COEF", "SCALES", "EXPERIMENTS",
-           "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs", "NAV_RADIUS",
+           "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs", "CONCENTRATION_HARNESS",
+           "CONCENTRATION_HARNESS_VARIANTS", "concentration_harness_runs", "NAV_RADIUS",
            "NAVIGATION", "NAVIGATION_MODELS", "navigation_runs", "PLACES", "PLACES_MODELS", "PLACES_WORLD",
            "REVISIT_COST", "places_runs", "PLACES_HARNESS", "PLACES_HARNESS_VARIANTS", "places_harness_runs", "run_all", "run_path", "label", "main",
            "load_runs", "curve", "final_return", "FINAL_ITERATIONS", "confidence_band", "steps_to_reach",

@@ -219,6 +219,32 @@ def concentration_runs(scale_name: str | None = None, base: PPOConfig | None = N
             for n in s["cards"] for m in s["models"] for seed in s["seeds"]]
 
 
+#: Does the harness decide the concentration results? The book's PPO settings were chosen on
+#: CartPole; "horizon" trains with the paper's return for this game instead (gamma 0.99, GAE
+#: lambda 1, its Appendix D), everything else as in the concentration sweep; one folder per
+#: variant and number of cards (data/concentration_harness/<variant>_n<n>).
+CONCENTRATION_HARNESS_VARIANTS = {"horizon": {"gamma": 0.99, "gae_lambda": 1.0}}
+CONCENTRATION_HARNESS = {
+    "quick": {"variants": ("horizon",), "cards": (8,), "models": ("gcm_identity_mean",), "seeds": (0,),
+              "total_steps": 20_000},
+    "book": {"variants": ("horizon",), "cards": (8,), "models": ("gcm_identity_mean", "lstm", "gcm_identity", "mlp"),
+             "seeds": (0, 1, 2), "total_steps": 1_000_000},
+    "paper": {"variants": ("horizon",), "cards": (8, 10, 12), "models": tuple(CONCENTRATION_MODELS),
+              "seeds": (0, 1, 2), "total_steps": 10_000_000},
+}
+
+
+def concentration_harness_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
+    """The concentration game's harness probes (``CONCENTRATION_HARNESS_VARIANTS``)."""
+    name = scale_name or scale()
+    s = CONCENTRATION_HARNESS[name]
+    base = base or base_config("concentration", name, env_id=CONCENTRATION_ID)
+    return [replace(base, **CONCENTRATION_MODELS[m], **CONCENTRATION_HARNESS_VARIANTS[v], seed=seed,
+                    total_steps=s["total_steps"], progress=False, env_kwargs={"num_cards": n},
+                    extra={"experiment": "concentration_harness", "scale": name, "label": m, "subdir": f"{v}_n{n}"})
+            for v in s["variants"] for n in s["cards"] for m in s["models"] for seed in s["seeds"]]
+
+
 #: Navigation: the paper's prior ablation (GCM with each prior, and the FlatLocal and FlatGlobal
 #: variants: one graph layer, spatial radius r or 2r), then GCM against the other models.
 #: GCM aggregates by mean here, as in the paper.
@@ -335,4 +361,4 @@ EXPERIMENTS = {"cartpole": cartpole_runs, "cartpole_harness": cartpole_harness_r
                "cartpole_stability": cartpole_stability_runs,
                "cartpole_value": cartpole_value_runs, "concentration": concentration_runs,
                "navigation": navigation_runs, "places": places_runs,
-               "places_harness": places_harness_runs}
+               "places_harness": places_harness_runs, "concentration_harness": concentration_harness_runs}
