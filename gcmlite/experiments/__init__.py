@@ -45,7 +45,8 @@ __all__ = ["scale", "base_config", "PAPER_PPO", "RLLIB_DEFAULTS", "CARTPOLE", "c
            "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs", "CONCENTRATION_HARNESS",
            "CONCENTRATION_HARNESS_VARIANTS", "concentration_harness_runs", "NAV_RADIUS",
            "NAVIGATION", "NAVIGATION_MODELS", "navigation_runs", "PLACES", "PLACES_MODELS", "PLACES_WORLD",
-           "REVISIT_COST", "places_runs", "PLACES_HARNESS", "PLACES_HARNESS_VARIANTS", "places_harness_runs", "run_all", "run_path", "label", "main",
+           "REVISIT_COST", "places_runs", "PLACES_HARNESS", "PLACES_HARNESS_VARIANTS", "places_harness_runs",
+           "run_all", "run_path", "label", "main",
            "load_runs", "curve", "final_return", "FINAL_ITERATIONS", "confidence_band", "steps_to_reach",
            "stability", "DATA"]
 
