@@ -199,7 +199,7 @@ CONCENTRATION_MODELS = {
 
 #: The concentration game: numbers of cards, models, seeds and steps at each scale.
 CONCENTRATION = {
-    "quick": {"cards": (8,), "models": ("gcm_identity", "gcm_temporal"), "seeds": (0,), "total_steps": 100_000},
+    "quick": {"cards": (8,), "models": ("gcm_identity", "gcm_temporal"), "seeds": (0,), "total_steps": 60_000},
     "book": {"cards": (8, 10, 12), "models": ("gcm_identity", "gcm_temporal", "mlp", "lstm", "gtrxl", "gcml",
                                              "gcm_identity_mean"),
              "seeds": (0, 1, 2), "total_steps": 1_000_000},
