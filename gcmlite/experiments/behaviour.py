@@ -25,7 +25,10 @@ from .sweeps import PLACES_REACTIVE, PLACES_WORLD
 __all__ = ["COUNTS", "count_steps", "agent_behaviour", "places_behaviour", "FOLDERS", "EPISODES"]
 
 COUNTS = ("return", "new", "wasted", "bumps", "turns")
-EPISODES = 20  # per agent and per way of playing; env seeds SEED, SEED + 1, ... (the floors' first episodes)
+#: Episodes per agent and per way of playing, on env seeds SEED, SEED + 1, ...: the floors' own
+#: episodes. Fewer leave too much noise: the plans differ in size, and a mean return over 20
+#: episodes moves by about 0.1 from one set of 20 to the next.
+EPISODES = 50
 #: The folders of places agents that are played: the book-scale runs at |z| = 32 and the harness probes.
 FOLDERS = ("places/z32", "places_harness/horizon", "places_harness/warm", "places_harness/warm_horizon")
 
