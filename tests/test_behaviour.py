@@ -35,3 +35,15 @@ def test_forgetting_changes_nothing_for_an_agent_without_memory_and_something_wi
         lost = agent_behaviour(agent, env, forget=True, episodes=3)
         assert (kept == lost) == same, (memory, kept, lost)
         assert kept == agent_behaviour(agent, env, forget=False, episodes=3)  # seeded per episode
+
+
+def test_the_learned_prior_agent_is_counted_the_same_twice():
+    env = _world(steps=20)
+    torch.manual_seed(0)
+    agent = make_agent(PPOConfig(memory="gcm", gcm_prior="learned", env_id=nav.NAVIGATION,
+                                 env_kwargs=PLACES_WORLD), env)
+    with torch.no_grad():  # a policy that follows the belief, so different edges act differently
+        agent.policy.weight.mul_(300)
+    first = agent_behaviour(agent, env, episodes=2)
+    torch.manual_seed(123)  # the global generator moved: the GCM's noise seeds must not depend on it
+    assert agent_behaviour(agent, env, episodes=2) == first

@@ -120,8 +120,12 @@ def test_warm_start_bad_input():
         warm_start(agent, env, {"games": 10})
     with pytest.raises(ValueError, match="unknown warm_start keys \\['gamse'\\]"):
         warm_start(agent, env, {"player": "remembering", "gamse": 10})
-    with pytest.raises(ValueError, match="games must be >= 1"):
+    with pytest.raises(ValueError, match="games must be an integer >= 1"):
         warm_start(agent, env, {"player": "remembering", "games": 0})
+    with pytest.raises(ValueError, match="steps must be an integer >= 1"):
+        warm_start(agent, env, {"player": "remembering", "steps": 0})
+    with pytest.raises(TypeError, match="warm_start takes a dict"):
+        warm_start(agent, env, "remembering")
     with pytest.raises(ValueError, match="unknown warm-start player"):
         train(_warm_config(warm_start={"player": "nobody"}, total_steps=256))
     assert set(WARM_PLAYERS) >= {"remembering", "reactive"}

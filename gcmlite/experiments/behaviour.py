@@ -62,16 +62,25 @@ def count_steps(env, act, reset, episodes: int = EPISODES, seed: int = SEED) -> 
 def agent_behaviour(agent, env, forget: bool = False, episodes: int = EPISODES, seed: int = SEED) -> dict:
     """:func:`count_steps` for a trained agent, sampling its actions (as in training; the
     sampling seeded per episode). ``forget``: its memory is emptied before every step."""
+    import inspect
+
     import torch
 
     memory = {}
+    seeded = "generator" in inspect.signature(agent.memory.initial_state).parameters  # GCM's noise seed
+
+    def empty():  # for GCM, the learned prior's draws then follow the episode's generator too
+        if seeded:
+            return agent.memory.initial_state(1, generator=memory["sampler"])
+        return agent.memory.initial_state(1)
 
     def reset(s):
-        memory["state"], memory["sampler"] = agent.memory.initial_state(1), torch.Generator().manual_seed(s)
+        memory["sampler"] = torch.Generator().manual_seed(s)
+        memory["state"] = empty()
 
     def act(obs):
         with torch.no_grad():
-            state = agent.memory.initial_state(1) if forget else memory["state"]
+            state = empty() if forget else memory["state"]
             logits, _, memory["state"] = agent(torch.as_tensor(obs, dtype=torch.float32)[None, None], state)
         return torch.multinomial(torch.softmax(logits[0, 0], -1), 1, generator=memory["sampler"])
 

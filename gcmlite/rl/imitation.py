@@ -150,11 +150,14 @@ WARM_DEFAULTS = {"games": 100, "steps": 1000, "games_seed": 7_000}
 def warm_start(agent, env, spec: dict, seed: int = 0) -> dict:
     """Clone a scripted player into ``agent`` (a :class:`gcmlite.rl.Agent`), in place: record
     ``spec["games"]`` games of the player ``spec["player"]`` (one of :data:`WARM_PLAYERS`, built
-    with the keyword arguments ``spec["kwargs"]``) on env seeds ``games_seed``, ...; fold their observations into
-    the agent's observation normaliser, if it has one, so the clone reads what PPO's rollouts
-    will; then train the agent's memory and policy head by :func:`clone` for ``spec["steps"]``
-    minibatches (clone seed ``seed``). The value head is left as it was. Returns a summary: the
-    player, its mean return on the recorded games, and the clone's final loss."""
+    with the keyword arguments ``spec["kwargs"]``) on env seeds ``games_seed``, ...; fold their
+    observations into the agent's observation normaliser, if it has one, so the clone reads
+    what PPO's rollouts will; then train the agent's memory and policy head by :func:`clone`
+    for ``spec["steps"]`` minibatches (clone seed ``seed``). The value head is left as it was.
+    Returns a summary: the player, its mean return on the recorded games, the clone's final
+    loss, and the settings used."""
+    if not isinstance(spec, dict):
+        raise TypeError(f"warm_start takes a dict such as {{'player': 'reactive'}}; got {type(spec).__name__}")
     spec = dict(spec)
     if "player" not in spec:
         raise ValueError(f"warm_start needs a 'player', one of {sorted(WARM_PLAYERS)}; got {spec}")
@@ -165,8 +168,9 @@ def warm_start(agent, env, spec: dict, seed: int = 0) -> dict:
     player_kwargs = spec.pop("kwargs", {})
     if spec:
         raise ValueError(f"unknown warm_start keys {sorted(spec)}; it takes player, kwargs and {sorted(WARM_DEFAULTS)}")
-    if settings["games"] < 1:
-        raise ValueError(f"warm_start: games must be >= 1; got {settings['games']}")
+    for key in ("games", "steps"):
+        if not isinstance(settings[key], int) or settings[key] < 1:
+            raise ValueError(f"warm_start: {key} must be an integer >= 1; got {settings[key]!r}")
     make = WARM_PLAYERS[name]
     seeds = iter(range(10**9))
     obs, actions, returns = record_games(env, lambda: make(env, next(seeds), **player_kwargs), settings["games"],

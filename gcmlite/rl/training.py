@@ -51,8 +51,9 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
         if config.warm_start is not None:  # the clone's games on an environment of their own
             from .imitation import warm_start
 
-            warm = warm_start(agent, gymnasium.make(config.env_id, **config.env_kwargs), config.warm_start,
-                              seed=config.seed)
+            games = gymnasium.make(config.env_id, **config.env_kwargs)
+            warm = warm_start(agent, games, config.warm_start, seed=config.seed)
+            games.close()
     else:
         _check_given(agent, vec.envs[0])
     optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate, eps=1e-5)
