@@ -132,8 +132,8 @@ def sight_floors(episodes: int | None = None, out=None) -> dict:
     import torch
 
     from ..rl import PPOConfig, make_memory
-    from ..rl.imitation import clone, record_games
-    from ..worlds.navigation import NavigationEnv, ReactivePlayer
+    from ..rl.imitation import WARM_PLAYERS, clone, record_games
+    from ..worlds.navigation import NavigationEnv
 
     path = Path(DATA / "floors" if out is None else out) / "navigation.json"
     if not path.exists():
@@ -144,15 +144,10 @@ def sight_floors(episodes: int | None = None, out=None) -> dict:
     seeds, games, steps = SIGHT_SEEDS, SIGHT_GAMES, SIGHT_STEPS
     world = NavigationEnv(**PLACES_WORLD)
 
-    class Reading:  # record_games hands a player the observation; this one reads the world
-        def __init__(self, seed):
-            self.player = ReactivePlayer(**floor["reactive"], seed=seed)
-
-        def act(self, obs):
-            return self.player.act(world)
-
+    reactive = WARM_PLAYERS["reactive"]  # the player as a warm start records it: it reads the world
     player_seeds = itertools.count()
-    obs, actions, _ = record_games(world, lambda: Reading(next(player_seeds)), games, seed=7_000)
+    obs, actions, _ = record_games(world, lambda: reactive(world, next(player_seeds), **floor["reactive"]), games,
+                                   seed=7_000)
     copies = {}
     for s in seeds:
         torch.manual_seed(s)  # the copy's initial weights: the seed's, whatever ran before
