@@ -22,7 +22,7 @@ from ..provenance import DATA, cpu_name, git_revision
 from .floors import SEED
 from .sweeps import PLACES_REACTIVE, PLACES_WORLD
 
-__all__ = ["COUNTS", "count_steps", "agent_behaviour", "places_behaviour", "FOLDERS", "EPISODES"]
+__all__ = ["COUNTS", "tally", "count_steps", "agent_behaviour", "places_behaviour", "FOLDERS", "EPISODES"]
 
 COUNTS = ("return", "new", "wasted", "bumps", "turns")
 #: Episodes per agent and per way of playing, on env seeds SEED, SEED + 1, ...: the floors' own
@@ -33,58 +33,51 @@ EPISODES = 50
 FOLDERS = ("places/z32", "places_harness/horizon", "places_harness/warm", "places_harness/warm_horizon")
 
 
+def tally(actions, rewards, collided) -> dict[str, float]:
+    """COUNTS of one episode from its actions, rewards and whether each step bumped."""
+    from ..worlds.navigation import FORWARD
+
+    actions, paid = np.asarray(actions), np.asarray(rewards) > 0
+    forward = actions == FORWARD
+    return {"return": float(np.sum(rewards)), "new": float(paid.sum()), "wasted": float((forward & ~paid).sum()),
+            "bumps": float(np.sum(collided)), "turns": float((~forward).sum())}
+
+
+def _mean(episodes: list[dict]) -> dict[str, float]:
+    return {k: float(np.mean([e[k] for e in episodes])) for k in COUNTS}
+
+
 def count_steps(env, act, reset, episodes: int = EPISODES, seed: int = SEED) -> dict[str, float]:
     """Play ``episodes`` episodes (env seeds seed, seed + 1, ...): ``reset(episode_seed)``
     before each, then ``act(obs) -> action`` every step. Returns the mean of each of COUNTS
     per episode."""
-    from ..worlds.navigation import FORWARD
-
-    out = {k: [] for k in COUNTS}
+    out = []
     for g in range(episodes):
         obs, _ = env.reset(seed=seed + g)
         reset(seed + g)
-        counts, done = dict.fromkeys(COUNTS, 0.0), False
+        actions, rewards, collided, done = [], [], [], False
         while not done:
-            action = int(act(obs))
-            obs, reward, terminated, truncated, info = env.step(action)
-            paid = reward > 0
-            counts["return"] += float(reward)
-            counts["new"] += paid
-            counts["wasted"] += action == FORWARD and not paid
-            counts["bumps"] += bool(info["collided"])
-            counts["turns"] += action != FORWARD
+            actions.append(int(act(obs)))
+            obs, reward, terminated, truncated, info = env.step(actions[-1])
+            rewards.append(float(reward))
+            collided.append(bool(info["collided"]))
             done = terminated or truncated
-        for k, v in counts.items():
-            out[k].append(v)
-    return {k: float(np.mean(v)) for k, v in out.items()}
+        out.append(tally(actions, rewards, collided))
+    return _mean(out)
 
 
 def agent_behaviour(agent, env, forget: bool = False, episodes: int = EPISODES, seed: int = SEED) -> dict:
-    """:func:`count_steps` for a trained agent, sampling its actions (as in training; the
-    sampling seeded per episode). ``forget``: its memory is emptied before every step."""
-    import inspect
+    """:func:`count_steps` for a trained agent, each episode played by
+    :func:`gcmlite.rl.play_episode` (actions sampled as in training, the episode's seed seeding
+    the environment, the sampling and GCM's noise). ``forget``: its memory is emptied before
+    every step."""
+    from ..rl import play_episode
 
-    import torch
-
-    memory = {}
-    seeded = "generator" in inspect.signature(agent.memory.initial_state).parameters  # GCM's noise seed
-
-    def empty():  # for GCM, the learned prior's draws then follow the episode's generator too
-        if seeded:
-            return agent.memory.initial_state(1, generator=memory["sampler"])
-        return agent.memory.initial_state(1)
-
-    def reset(s):
-        memory["sampler"] = torch.Generator().manual_seed(s)
-        memory["state"] = empty()
-
-    def act(obs):
-        with torch.no_grad():
-            state = empty() if forget else memory["state"]
-            logits, _, memory["state"] = agent(torch.as_tensor(obs, dtype=torch.float32)[None, None], state)
-        return torch.multinomial(torch.softmax(logits[0, 0], -1), 1, generator=memory["sampler"])
-
-    return count_steps(env, act, reset, episodes, seed)
+    out = []
+    for g in range(episodes):
+        ep = play_episode(agent, env, seed=seed + g, forget=forget)
+        out.append(tally(ep["actions"], ep["rewards"], [info["collided"] for info in ep["infos"][1:]]))
+    return _mean(out)
 
 
 def places_behaviour(data=None, episodes: int = EPISODES) -> dict:
@@ -93,17 +86,18 @@ def places_behaviour(data=None, episodes: int = EPISODES) -> dict:
     import torch
 
     from ..rl import load_agent
-    from ..worlds.navigation import NavigationEnv, ReactivePlayer
+    from ..rl.imitation import WARM_PLAYERS
+    from ..worlds.navigation import NavigationEnv
 
     torch.set_num_threads(1)
     data = Path(DATA if data is None else data)
     env = NavigationEnv(**PLACES_WORLD)
     player = {}
 
-    def reset(s):
-        player["p"] = ReactivePlayer(**PLACES_REACTIVE, seed=s)
+    def reset(s):  # the reactive player as a warm start records it: it reads the world
+        player["p"] = WARM_PLAYERS["reactive"](env, s, **PLACES_REACTIVE)
 
-    out = {"players": {"reactive": count_steps(env, lambda obs: player["p"].act(env), reset, episodes)},
+    out = {"players": {"reactive": count_steps(env, lambda obs: player["p"].act(obs), reset, episodes)},
            "agents": {}}
     for folder in FOLDERS:
         for path in sorted((data / folder).glob("*.json")):
