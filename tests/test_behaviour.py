@@ -47,3 +47,18 @@ def test_the_learned_prior_agent_is_counted_the_same_twice():
     first = agent_behaviour(agent, env, episodes=2)
     torch.manual_seed(123)  # the global generator moved: the GCM's noise seeds must not depend on it
     assert agent_behaviour(agent, env, episodes=2) == first
+
+
+def test_the_floors_episodes_give_every_plan_its_turn():
+    env = _world(steps=5)
+    names = [p.name for p in env.plans]
+    seen = []
+    count_steps(env, lambda obs: nav.FORWARD, lambda s: seen.append(env.plan.name), episodes=2 * len(names))
+    assert seen == names * 2
+    torch.manual_seed(0)
+    agent = make_agent(PPOConfig(memory="mlp", env_id=nav.NAVIGATION, env_kwargs=PLACES_WORLD), env)
+    plays = []
+    real = env.reset
+    env.reset = lambda **kw: plays.append(kw.get("options")) or real(**kw)
+    agent_behaviour(agent, env, episodes=len(names))
+    assert plays == [{"plan": n} for n in names]

@@ -113,7 +113,7 @@ def test_places_harness_probes_differ_from_places_only_where_they_say():
 
     places = {(ex.label(c), c.seed): c for c in ex.places_runs("book") if c.hidden_size == 32}
     runs = ex.places_harness_runs("book")
-    assert len(runs) == 3 * 4 * 3
+    assert len(runs) == len(sweeps.PLACES_HARNESS_VARIANTS) * 4 * 3
     assert {c.extra["subdir"] for c in runs} == set(sweeps.PLACES_HARNESS_VARIANTS)
     for c in runs:
         fields = sweeps.PLACES_HARNESS_VARIANTS[c.extra["subdir"]]

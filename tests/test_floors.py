@@ -56,19 +56,20 @@ def test_reactive_player_walks_while_clear_and_turns_at_walls_and_bumps():
 
 
 def test_floors_lie_below_ceilings_and_are_written_with_their_provenance(tmp_path, monkeypatch):
-    monkeypatch.setattr(floors, "TUNE_EPISODES", 1)
+    monkeypatch.setattr(floors, "TUNE_EPISODES", 4)
     monkeypatch.setattr(floors, "REACTIVE_GRID", {"clear": (0.6,), "turn_prob": (0.1, 0.2)})
-    floors.main(["cartpole", "concentration", "navigation", "--episodes", "3", "--out", str(tmp_path)])
+    floors.main(["cartpole", "concentration", "navigation", "--episodes", "4", "--out", str(tmp_path)])
     cart = json.loads((tmp_path / "cartpole.json").read_text())
     assert cart["git"] and cart["cpu"] and cart["seed"] == floors.SEED
     p = cart["players"]
     assert p["random"]["mean"] < p["perfect"]["mean"] and p["memoryless"]["mean"] < p["perfect"]["mean"]
-    assert len(p["perfect"]["returns"]) == 3
+    assert len(p["perfect"]["returns"]) == 4
     conc = json.loads((tmp_path / "concentration.json").read_text())
     assert set(conc) >= {"n8", "n10", "n12"}
     assert all(conc[n]["players"]["perfect"]["mean"] > conc[n]["players"]["memoryless"]["mean"] for n in ("n8", "n10"))
     nav = json.loads((tmp_path / "navigation.json").read_text())
     paper, places = nav["navigation"]["players"], nav["places"]["players"]
+    assert nav["plans"] == [p.name for p in NavigationEnv(observation="depth").plans]  # every plan its turn
     assert nav["places"]["revisit_cost"] == floors.PLACES_WORLD["revisit_cost"] > 0
     # the same episodes under two rewards: the same areas found, charged only in "places"
     assert paper["perfect"]["new"] == places["perfect"]["new"]
@@ -90,6 +91,11 @@ def test_floors_lie_below_ceilings_and_are_written_with_their_provenance(tmp_pat
     torch.manual_seed(123)
     again = floors.sight_floors(2, out=tmp_path)
     assert again["copies"] == sight["copies"]
+
+
+def test_navigation_floors_want_as_many_episodes_of_every_plan(tmp_path):
+    with pytest.raises(ValueError, match="multiples of the 4 training plans"):
+        floors.navigation_floors(6, out=tmp_path)
 
 
 def test_the_sight_floor_needs_the_navigation_floor_first(tmp_path):

@@ -530,3 +530,19 @@ def test_feel_bumps_adds_what_the_agent_felt_to_the_observation():
     check_env(env.unwrapped, skip_render_check=True)
     with pytest.raises(ValueError, match="feel_bumps needs latent observations"):
         NavigationEnv([room()], observation="depth", feel_bumps=True)
+
+
+def test_evaluation_episodes_can_give_every_plan_its_turn():
+    """The env draws each episode's plan at random; with each_plan=True episode g plays plan
+    g mod the number of plans, so a mean over the episodes weighs every plan the same."""
+    env = NavigationEnv(observation="depth")
+    names = [p.name for p in env.plans]
+    assert nav.plan_in_turn(env, 5) == {"plan": names[5 % len(names)]}
+    fair = nav.play(env, lambda s: nav.RandomPlayer(s), 2 * len(names), seed=3, each_plan=True)
+    assert list(fair["plan"]) == names * 2
+    drawn = nav.play(env, lambda s: nav.RandomPlayer(s), 2 * len(names), seed=3)
+    expected = []
+    for g in range(2 * len(names)):
+        env.reset(seed=3 + g)
+        expected.append(env.plan.name)
+    assert list(drawn["plan"]) == expected and expected != names * 2  # these seeds draw unevenly

@@ -440,3 +440,14 @@ def test_a_given_agent_must_fit_the_environment():
         train(config, agent=Agent(MLP(5, 8), 2))
     with pytest.raises(TypeError, match="gcmlite.rl.Agent"):
         train(config, agent=MLP(2, 8))
+
+
+def test_play_episode_passes_reset_options_to_the_env():
+    from gcmlite.rl import make_agent, play_episode
+    from gcmlite.worlds import navigation as nav
+
+    env = nav.NavigationEnv(encoder=lambda images: torch.zeros(len(images), nav.LATENT_SIZE), episode_steps=5)
+    agent = make_agent(PPOConfig(memory="mlp", env_id=nav.NAVIGATION), env)
+    for plan in [p.name for p in env.plans]:
+        play_episode(agent, env, seed=0, options={"plan": plan})
+        assert env.plan.name == plan

@@ -19,16 +19,17 @@ from pathlib import Path
 import numpy as np
 
 from ..provenance import DATA, cpu_name, git_revision
+from .floors import EPISODES as EPISODES_FLOORS
 from .floors import SEED
 from .sweeps import PLACES_REACTIVE, PLACES_WORLD
 
 __all__ = ["COUNTS", "tally", "count_steps", "agent_behaviour", "places_behaviour", "FOLDERS", "EPISODES"]
 
 COUNTS = ("return", "new", "wasted", "bumps", "turns")
-#: Episodes per agent and per way of playing, on env seeds SEED, SEED + 1, ...: the floors' own
-#: episodes. Fewer leave too much noise: the plans differ in size, and a mean return over 20
-#: episodes moves by about 0.1 from one set of 20 to the next.
-EPISODES = 50
+#: Episodes per agent and per way of playing: the floors' own episodes (env seeds SEED, SEED + 1,
+#: ..., every plan in turn). Fewer leave too much noise: a mean return over 20 episodes moves by
+#: about 0.1 from one set of 20 to the next.
+EPISODES = EPISODES_FLOORS["navigation"]
 #: The folders of places agents that are played: the book-scale runs at |z| = 32 and the harness probes.
 FOLDERS = ("places/z32", "places_harness/horizon", "places_harness/warm", "places_harness/warm_horizon")
 
@@ -48,12 +49,14 @@ def _mean(episodes: list[dict]) -> dict[str, float]:
 
 
 def count_steps(env, act, reset, episodes: int = EPISODES, seed: int = SEED) -> dict[str, float]:
-    """Play ``episodes`` episodes (env seeds seed, seed + 1, ...): ``reset(episode_seed)``
-    before each, then ``act(obs) -> action`` every step. Returns the mean of each of COUNTS
-    per episode."""
+    """Play ``episodes`` episodes (env seeds seed, seed + 1, ..., every plan in turn, as the
+    floors do): ``reset(episode_seed)`` before each, then ``act(obs) -> action`` every step.
+    Returns the mean of each of COUNTS per episode."""
+    from ..worlds.navigation import plan_in_turn
+
     out = []
     for g in range(episodes):
-        obs, _ = env.reset(seed=seed + g)
+        obs, _ = env.reset(seed=seed + g, options=plan_in_turn(env, g))
         reset(seed + g)
         actions, rewards, collided, done = [], [], [], False
         while not done:
@@ -72,10 +75,11 @@ def agent_behaviour(agent, env, forget: bool = False, episodes: int = EPISODES, 
     the environment, the sampling and GCM's noise). ``forget``: its memory is emptied before
     every step."""
     from ..rl import play_episode
+    from ..worlds.navigation import plan_in_turn
 
     out = []
     for g in range(episodes):
-        ep = play_episode(agent, env, seed=seed + g, forget=forget)
+        ep = play_episode(agent, env, seed=seed + g, forget=forget, options=plan_in_turn(env, g))
         out.append(tally(ep["actions"], ep["rewards"], [info["collided"] for info in ep["infos"][1:]]))
     return _mean(out)
 

@@ -25,10 +25,10 @@ import numpy as np
 from ..provenance import DATA, cpu_name, git_revision
 from .sweeps import PLACES_WORLD
 
-SEED = 1000  # evaluation episodes: env seeds SEED, SEED + 1, ...
+SEED = 1000  # evaluation episodes: env seeds SEED, SEED + 1, ... (navigation: every plan in turn)
 TUNE_SEED = 5000  # navigation's reactive player is chosen on other episodes than it is scored on
-EPISODES = {"cartpole": 100, "concentration": 500, "navigation": 50}
-TUNE_EPISODES = 30
+EPISODES = {"cartpole": 100, "concentration": 500, "navigation": 100}  # navigation: 25 per training plan
+TUNE_EPISODES = 32
 REACTIVE_GRID = {"clear": (0.6, 1.0, 1.5), "turn_prob": (0.05, 0.1, 0.15, 0.2, 0.3)}
 COST_SCAN = (0.0, 0.005, 0.01, 0.015, 0.02)  # revisit costs the navigation file also scores
 SIGHT_GAMES, SIGHT_STEPS, SIGHT_SEEDS = 100, 1000, (0, 1, 2)  # the floor's copy: games, cloning steps, seeds
@@ -91,22 +91,26 @@ def navigation_floors(episodes: int | None = None, out=None) -> dict:
 
     env = NavigationEnv(observation="depth")  # the players read the world itself; the rules are the same
     n = episodes or EPISODES["navigation"]
+    if n % len(env.plans) or TUNE_EPISODES % len(env.plans):
+        raise ValueError(f"navigation floors play every plan in turn: episodes ({n}) and TUNE_EPISODES "
+                         f"({TUNE_EPISODES}) must be multiples of the {len(env.plans)} training plans")
 
     def score(stats, cost):
         return AREA_REWARD * stats["new"] - cost * stats["wasted"]
 
     grid = [dict(zip(REACTIVE_GRID, v)) for v in itertools.product(*REACTIVE_GRID.values())]
-    tuning = [play(env, lambda s, k=k: ReactivePlayer(**k, seed=s), TUNE_EPISODES, TUNE_SEED) for k in grid]
-    played = {"random": play(env, lambda s: RandomPlayer(s), n, SEED),
-              "blind explorer": play(env, lambda s: ExplorerPlayer(False, seed=s), n, SEED),
-              "perfect": play(env, lambda s: ExplorerPlayer(True, seed=s), n, SEED)}
+    tuning = [play(env, lambda s, k=k: ReactivePlayer(**k, seed=s), TUNE_EPISODES, TUNE_SEED, each_plan=True)
+              for k in grid]
+    played = {"random": play(env, lambda s: RandomPlayer(s), n, SEED, each_plan=True),
+              "blind explorer": play(env, lambda s: ExplorerPlayer(False, seed=s), n, SEED, each_plan=True),
+              "perfect": play(env, lambda s: ExplorerPlayer(True, seed=s), n, SEED, each_plan=True)}
     best = {}
     for cost in sorted({*COST_SCAN, PLACES_WORLD["revisit_cost"]}):
         i = int(np.argmax([score(t, cost).mean() for t in tuning]))
         best[cost] = grid[i]
     for kwargs in {json.dumps(k, sort_keys=True) for k in best.values()}:
         k = json.loads(kwargs)
-        played[f"reactive {kwargs}"] = play(env, lambda s: ReactivePlayer(**k, seed=s), n, SEED)
+        played[f"reactive {kwargs}"] = play(env, lambda s: ReactivePlayer(**k, seed=s), n, SEED, each_plan=True)
 
     def world(cost):
         players = {name: played[name] for name in ("random", "blind explorer", "perfect")}
@@ -118,7 +122,8 @@ def navigation_floors(episodes: int | None = None, out=None) -> dict:
             k: _summary(score(s, cost), player=about[k], new=float(s["new"].mean()), wasted=float(s["wasted"].mean()),
                         bumps=float(s["bumps"].mean())) for k, s in players.items()}}
 
-    return {"navigation": world(0.0), "places": world(PLACES_WORLD["revisit_cost"]),
+    return {"plans": [str(p) for p in played["perfect"]["plan"]],  # every player's, episode by episode
+            "navigation": world(0.0), "places": world(PLACES_WORLD["revisit_cost"]),
             "cost_scan": {str(c): {k: v["mean"] for k, v in world(c)["players"].items()} for c in COST_SCAN}}
 
 
@@ -133,7 +138,7 @@ def sight_floors(episodes: int | None = None, out=None) -> dict:
 
     from ..rl import PPOConfig, make_memory
     from ..rl.imitation import WARM_PLAYERS, clone, record_games
-    from ..worlds.navigation import NavigationEnv
+    from ..worlds.navigation import NavigationEnv, plan_in_turn
 
     path = Path(DATA / "floors" if out is None else out) / "navigation.json"
     if not path.exists():
@@ -155,7 +160,7 @@ def sight_floors(episodes: int | None = None, out=None) -> dict:
         copy = clone(mlp, obs, actions, num_actions=3, steps=steps, seed=s)
         pick, returns = torch.Generator().manual_seed(s), []
         for g in range(n):
-            o, _ = world.reset(seed=SEED + g)
+            o, _ = world.reset(seed=SEED + g, options=plan_in_turn(world, g))
             total, done = 0.0, False
             while not done:
                 with torch.no_grad():

@@ -329,13 +329,17 @@ def places_runs(scale_name: str | None = None, base: PPOConfig | None = None) ->
 #:   and concentration configurations), where the defaults were chosen on CartPole (0.98, 0.8);
 #: - "warm": PPO started from a behaviour clone of the floor's own player (PLACES_REACTIVE, as the
 #:   floors file chose it), so that every model begins at the floor and only memory can lift it;
-#: - "warm_horizon": both.
+#: - "warm_horizon": both;
+#: - "batch": horizon's return, and 1,024 steps a batch (8 envs x 128 steps: the paper's
+#:   navigation batch) used in 4 passes of 4 minibatches of 2 envs, where the defaults take 20
+#:   passes over 256 steps (chosen on CartPole, whose episodes are short and rewards dense).
 PLACES_REACTIVE = {"clear": 1.0, "turn_prob": 0.15}  # data/floors/navigation.json["places"]["reactive"]
 PLACES_WARM = {"player": "reactive", "kwargs": PLACES_REACTIVE, "games": 100, "steps": 1000}
 PLACES_HARNESS_VARIANTS = {
     "horizon": {"gamma": 0.99, "gae_lambda": 1.0},
     "warm": {"warm_start": PLACES_WARM},
     "warm_horizon": {"gamma": 0.99, "gae_lambda": 1.0, "warm_start": PLACES_WARM},
+    "batch": {"gamma": 0.99, "gae_lambda": 1.0, "num_steps": 128, "update_epochs": 4, "num_minibatches": 4},
 }
 PLACES_HARNESS = {
     "quick": {"variants": ("horizon",), "models": ("mlp",), "seeds": (0,), "total_steps": 20_000},

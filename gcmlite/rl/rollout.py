@@ -184,7 +184,8 @@ def episode_start_state(memory: nn.Module, state0, first_start: torch.Tensor):
 
 
 @torch.inference_mode()
-def play_episode(agent: Agent, env, seed: int = 0, greedy: bool = False, forget: bool = False) -> dict:
+def play_episode(agent: Agent, env, seed: int = 0, greedy: bool = False, forget: bool = False,
+                 options: dict | None = None) -> dict:
     """Play one episode with a trained agent, one step at a time, and record what it saw.
 
     Returns "obs" (T, F) as the environment gave them, "inputs" (T, F) as the memory read them
@@ -196,9 +197,10 @@ def play_episode(agent: Agent, env, seed: int = 0, greedy: bool = False, forget:
     ``greedy`` picks the most likely action; otherwise actions are sampled (as in training).
     ``seed`` seeds the environment, the sampling and GCM's noise seed: the same seed, the same
     episode. ``forget`` empties the memory before every step: the agent then acts on the
-    current observation alone (an ablation: what does it lose without its memory?)."""
+    current observation alone (an ablation: what does it lose without its memory?).
+    ``options`` go to ``env.reset`` (a navigation plan, for example)."""
     sampler = torch.Generator().manual_seed(seed)
-    obs, info = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed, options=options)
     is_gcm = isinstance(agent.memory, GCM)
     state = agent.memory.initial_state(1, generator=sampler) if is_gcm else agent.memory.initial_state(1)
     empty = state

@@ -68,14 +68,15 @@ from .camera import (CAMERA_HEIGHT, FOV_DEG, MAX_DEPTH, MIN_DEPTH, NUM_RAYS, WAL
                      column_angles, depth_image)
 from .env import (AGENT_RADIUS, AREA_RADIUS, AREA_REWARD, EPISODE_STEPS, FORWARD, LATENT_BOUND, LEFT, NAVIGATION,
                   RIGHT, STEP, TURN, VAE_PATH, NavigationEnv, NavigationVectorEnv, bench, load_vae)
-from .explorer import WALK_STEPS, ExplorerPlayer, RandomPlayer, ReactivePlayer, play, play_explorer, random_walk_images
+from .explorer import (WALK_STEPS, ExplorerPlayer, RandomPlayer, ReactivePlayer, plan_in_turn, play, play_explorer,
+                       random_walk_images)
 from .plans import CELL, PLANS, FloorPlan, plan_names
 from .vae import IMAGE_SIZE, LATENT_SIZE, BetaVAE
 
 __all__ = [
     "FloorPlan", "plan_names", "cast_rays", "column_angles", "depth_image", "NavigationEnv", "NAVIGATION",
     "random_walk_images", "load_vae", "EPISODE_STEPS", "ExplorerPlayer", "play_explorer",
-    "ReactivePlayer", "RandomPlayer", "play", "NavigationVectorEnv", "BetaVAE", "bench", "LEFT", "RIGHT",
+    "ReactivePlayer", "RandomPlayer", "play", "plan_in_turn", "NavigationVectorEnv", "BetaVAE", "bench", "LEFT", "RIGHT",
     "FORWARD", "NUM_RAYS", "FOV_DEG", "CAMERA_HEIGHT",
     "WALL_HEIGHT", "MIN_DEPTH", "MAX_DEPTH", "AGENT_RADIUS", "AREA_RADIUS", "AREA_REWARD", "STEP", "TURN",
     "LATENT_BOUND", "LATENT_SIZE", "IMAGE_SIZE", "VAE_PATH", "WALK_STEPS", "CELL", "PLANS",

@@ -177,16 +177,27 @@ class RandomPlayer:
         return int(self.rng.integers(3))
 
 
-def play(env, make_player, num_episodes: int = 10, seed: int = 0) -> dict[str, np.ndarray]:
+def plan_in_turn(env, g: int) -> dict:
+    """Reset options for the g-th of a set of evaluation episodes: the plan g mod the number of
+    the env's plans. The env draws each episode's plan at random, and the plans differ in size,
+    so a mean over a few dozen drawn episodes also measures how the draws fell (50 episodes on
+    four plans can give one of them 21); in turn, every plan is played equally often."""
+    plans = getattr(env, "unwrapped", env).plans
+    return {"plan": plans[g % len(plans)].name}
+
+
+def play(env, make_player, num_episodes: int = 10, seed: int = 0, each_plan: bool = False) -> dict[str, np.ndarray]:
     """Play ``num_episodes`` episodes (env seeds seed, seed + 1, ...), each with a fresh
-    ``make_player(episode_seed)``, whose ``act(env)`` returns the next action. Returns arrays
+    ``make_player(episode_seed)``, whose ``act(env)`` returns the next action. ``each_plan``:
+    episode g plays plan :func:`plan_in_turn` (otherwise the env draws it). Returns arrays
     (num_episodes,): "return", "new" (areas paid for), "wasted" (forward steps that reached
-    nothing new: onto ground already paid for, or into a wall) and "bumps" (into a wall)."""
+    nothing new: onto ground already paid for, or into a wall), "bumps" (into a wall) and
+    "plan" (its name)."""
     world = getattr(env, "unwrapped", env)
-    out = {k: [] for k in ("return", "new", "wasted", "bumps")}
+    out = {k: [] for k in ("return", "new", "wasted", "bumps", "plan")}
     for g in range(num_episodes):
         player = make_player(seed + g)
-        env.reset(seed=seed + g)
+        env.reset(seed=seed + g, options=plan_in_turn(env, g) if each_plan else None)
         total, new, wasted, bumps, done = 0.0, 0, 0, 0, False
         while not done:
             action = player.act(env)
@@ -196,7 +207,7 @@ def play(env, make_player, num_episodes: int = 10, seed: int = 0) -> dict[str, n
             total, done = total + float(reward), terminated or truncated
             new, bumps = new + found, bumps + bool(info["collided"])
             wasted += action == FORWARD and not found
-        for k, v in zip(out, (total, new, wasted, bumps)):
+        for k, v in zip(out, (total, new, wasted, bumps, world.plan.name)):
             out[k].append(v)
     return {k: np.array(v) for k, v in out.items()}
 
