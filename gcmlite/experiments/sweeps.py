@@ -332,14 +332,17 @@ def places_runs(scale_name: str | None = None, base: PPOConfig | None = None) ->
 #: - "warm_horizon": both;
 #: - "batch": horizon's return, and 1,024 steps a batch (8 envs x 128 steps: the paper's
 #:   navigation batch) used in 4 passes of 4 minibatches of 2 envs, where the defaults take 20
-#:   passes over 256 steps (chosen on CartPole, whose episodes are short and rewards dense).
+#:   passes over 256 steps (chosen on CartPole, whose episodes are short and rewards dense);
+#: - "batch_2m": "batch" for 2M steps, four times the book's budget (the paper's is 10M).
 PLACES_REACTIVE = {"clear": 1.0, "turn_prob": 0.15}  # data/floors/navigation.json["places"]["reactive"]
 PLACES_WARM = {"player": "reactive", "kwargs": PLACES_REACTIVE, "games": 100, "steps": 1000}
+PLACES_BATCH = {"gamma": 0.99, "gae_lambda": 1.0, "num_steps": 128, "update_epochs": 4, "num_minibatches": 4}
 PLACES_HARNESS_VARIANTS = {
     "horizon": {"gamma": 0.99, "gae_lambda": 1.0},
     "warm": {"warm_start": PLACES_WARM},
     "warm_horizon": {"gamma": 0.99, "gae_lambda": 1.0, "warm_start": PLACES_WARM},
-    "batch": {"gamma": 0.99, "gae_lambda": 1.0, "num_steps": 128, "update_epochs": 4, "num_minibatches": 4},
+    "batch": PLACES_BATCH,
+    "batch_2m": {**PLACES_BATCH, "total_steps": 2_000_000},
 }
 PLACES_HARNESS = {
     "quick": {"variants": ("horizon",), "models": ("mlp",), "seeds": (0,), "total_steps": 20_000},
@@ -355,8 +358,8 @@ def places_harness_runs(scale_name: str | None = None, base: PPOConfig | None = 
     name = scale_name or scale()
     s = PLACES_HARNESS[name]
     base = base or navigation_base(name, env_kwargs=dict(PLACES_WORLD))
-    return [replace(base, **PLACES_MODELS[m], **PLACES_HARNESS_VARIANTS[v], hidden_size=32, seed=seed,
-                    total_steps=s["total_steps"], progress=False,
+    return [replace(base, **PLACES_MODELS[m], **{"total_steps": s["total_steps"], **PLACES_HARNESS_VARIANTS[v]},
+                    hidden_size=32, seed=seed, progress=False,
                     extra={"experiment": "places_harness", "scale": name, "label": m, "subdir": v})
             for v in s["variants"] for m in s["models"] for seed in s["seeds"]]
 
