@@ -62,3 +62,16 @@ def test_the_floors_episodes_give_every_plan_its_turn():
     env.reset = lambda **kw: plays.append(kw.get("options")) or real(**kw)
     agent_behaviour(agent, env, episodes=len(names))
     assert plays == [{"plan": n} for n in names]
+
+
+def test_workers_count_the_same_as_one_process(tmp_path):
+    from gcmlite.experiments.behaviour import places_behaviour
+    from gcmlite.rl import train
+
+    for seed in (0, 1):
+        train(PPOConfig(memory="lstm", env_id=nav.NAVIGATION, env_kwargs=PLACES_WORLD, seed=seed, total_steps=32,
+                        num_envs=2, num_steps=16, update_epochs=1, progress=False),
+              out=tmp_path / "runs" / f"lstm_seed{seed}.json")
+    one = places_behaviour(tmp_path, episodes=1, folders=("runs",))
+    assert set(one["agents"]) == {"runs/lstm_seed0", "runs/lstm_seed1"}
+    assert places_behaviour(tmp_path, episodes=1, folders=("runs",), workers=2) == one

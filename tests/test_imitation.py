@@ -136,3 +136,30 @@ def test_train_takes_an_agent_or_a_warm_start_not_both():
     agent = make_agent(_warm_config(), gymnasium.make(CONCENTRATION, num_cards=4))
     with pytest.raises(ValueError, match="either an agent or config.warm_start"):
         train(config, agent=agent)
+
+
+# -- the linear probe --------------------------------------------------------------------------
+from gcmlite.rl.imitation import linear_probe  # noqa: E402
+
+
+def test_a_linear_probe_reads_what_a_line_separates_and_nothing_from_noise():
+    g = torch.Generator().manual_seed(0)
+    features = torch.randn(40, 30, 6, generator=g)
+    labels = (features[..., 0] - features[..., 3] > 0).long()
+    labels[:, ::4] = IGNORE  # left out, wherever they are
+    assert linear_probe(features, labels, fit_games=30) > 0.95
+    noise = torch.randint(2, (40, 30), generator=g)
+    assert abs(linear_probe(features, noise, fit_games=30) - 0.5) < 0.1
+    # the same fit twice, whatever the global generator holds
+    torch.manual_seed(5)
+    assert linear_probe(features, noise, fit_games=30) == linear_probe(features, noise, fit_games=30)
+
+
+def test_linear_probe_bad_input():
+    features, labels = torch.zeros(4, 5, 3), torch.zeros(4, 5, dtype=torch.long)
+    with pytest.raises(ValueError, match=r"features \(G, T, H\) and labels \(G, T\)"):
+        linear_probe(features[0], labels, fit_games=2)
+    with pytest.raises(ValueError, match="fit_games must leave games on both sides"):
+        linear_probe(features, labels, fit_games=4)
+    with pytest.raises(ValueError, match="labels must be 0, 1 or IGNORE"):
+        linear_probe(features, labels + 2, fit_games=2)

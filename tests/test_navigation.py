@@ -546,3 +546,27 @@ def test_evaluation_episodes_can_give_every_plan_its_turn():
         env.reset(seed=3 + g)
         expected.append(env.plan.name)
     assert list(drawn["plan"]) == expected and expected != names * 2  # these seeds draw unevenly
+
+
+def test_labelled_walks_label_every_free_forward_move_by_whether_it_paid():
+    zeros = lambda images: torch.zeros(len(images), nav.LATENT_SIZE)  # noqa: E731
+    walker = NavigationEnv(encoder=zeros, episode_steps=30)
+    obs, paid = nav.labelled_walks(walker, 3, seed=4)
+    assert obs.shape == (3, 30, 72) and paid.shape == (3, 30) and paid.dtype == torch.int64
+    rng, again = np.random.default_rng(4), NavigationEnv(encoder=zeros, episode_steps=30)
+    for g in range(3):
+        again.reset(seed=4 + g)
+        for t in range(30):
+            action = int(rng.integers(3))
+            o, reward, _, _, info = again.step(action)
+            assert np.array_equal(obs[g, t].numpy(), o)
+            free = action == FORWARD and not info["collided"]
+            assert paid[g, t] == (int(reward > 0) if free else -100)
+    assert set(paid.unique().tolist()) == {-100, 0, 1}
+    # with an encoder: the latents of a walker that encodes every image itself
+    vae = nav.load_vae()
+    coded, paid_coded = nav.labelled_walks(walker, 2, seed=4, encoder=vae)
+    seeing, _ = nav.labelled_walks(NavigationEnv(encoder=vae, episode_steps=30), 2, seed=4)
+    assert torch.equal(coded, seeing) and torch.equal(paid_coded, paid[:2])
+    with pytest.raises(ValueError, match="num must be >= 1"):
+        nav.labelled_walks(walker, 0)

@@ -8,7 +8,7 @@ counts what each step did: "new" (steps that were paid), "wasted" (forward steps
 not), "bumps" (into a wall) and "turns". Each agent is played twice: with its memory, and with
 its memory emptied before every step (``forget``), which shows what the memory is used for.
 
-    python -m gcmlite.experiments.behaviour            # writes data/behaviour/places.json
+    python -m gcmlite.experiments.behaviour --workers 2   # writes data/behaviour/places.json
 """
 from __future__ import annotations
 
@@ -30,8 +30,9 @@ COUNTS = ("return", "new", "wasted", "bumps", "turns")
 #: ..., every plan in turn). Fewer leave too much noise: a mean return over 20 episodes moves by
 #: about 0.1 from one set of 20 to the next.
 EPISODES = EPISODES_FLOORS["navigation"]
-#: The folders of places agents that are played: the book-scale runs at |z| = 32 and the harness probes.
-FOLDERS = ("places/z32", "places_harness/horizon", "places_harness/warm", "places_harness/warm_horizon")
+#: The folders of places agents that are played: the book-scale runs at |z| = 32 and the harness
+#: that learns the floor (Chapter 9), at 500k and 2M steps.
+FOLDERS = ("places/z32", "places_harness/batch", "places_harness/batch_2m")
 
 
 def tally(actions, rewards, collided) -> dict[str, float]:
@@ -84,15 +85,31 @@ def agent_behaviour(agent, env, forget: bool = False, episodes: int = EPISODES, 
     return _mean(out)
 
 
-def places_behaviour(data=None, episodes: int = EPISODES) -> dict:
-    """The floor's reactive player and every agent found in FOLDERS under ``data`` (default
-    data/), with and without memory, on the same episodes of the places world."""
+def _agent_counts(path: str, episodes: int) -> dict:
+    """The counts of one saved agent, with and without its memory (a worker's task)."""
     import torch
 
     from ..rl import load_agent
+    from ..worlds.navigation import NavigationEnv
+
+    torch.set_num_threads(1)
+    agent, _ = load_agent(path)
+    env = NavigationEnv(**PLACES_WORLD)
+    return {"memory": agent_behaviour(agent, env, False, episodes),
+            "forget": agent_behaviour(agent, env, True, episodes)}
+
+
+def places_behaviour(data=None, episodes: int = EPISODES, folders=FOLDERS, workers: int = 1) -> dict:
+    """The floor's reactive player and every agent found in ``folders`` under ``data`` (default
+    data/), with and without memory, on the same episodes of the places world; ``workers``
+    processes count agents side by side (every episode is seeded, so the counts are the same)."""
+    import torch
+
     from ..rl.imitation import WARM_PLAYERS
     from ..worlds.navigation import NavigationEnv
 
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1; got {workers}")
     torch.set_num_threads(1)
     data = Path(DATA if data is None else data)
     env = NavigationEnv(**PLACES_WORLD)
@@ -101,26 +118,31 @@ def places_behaviour(data=None, episodes: int = EPISODES) -> dict:
     def reset(s):  # the reactive player as a warm start records it: it reads the world
         player["p"] = WARM_PLAYERS["reactive"](env, s, **PLACES_REACTIVE)
 
-    out = {"players": {"reactive": count_steps(env, lambda obs: player["p"].act(obs), reset, episodes)},
-           "agents": {}}
-    for folder in FOLDERS:
-        for path in sorted((data / folder).glob("*.json")):
-            agent, _ = load_agent(path)
-            out["agents"][f"{folder}/{path.stem}"] = {
-                "memory": agent_behaviour(agent, env, False, episodes),
-                "forget": agent_behaviour(agent, env, True, episodes)}
-    return out
+    paths = {f"{folder}/{path.stem}": str(path) for folder in folders
+             for path in sorted((data / folder).glob("*.json"))}
+    if workers == 1:
+        agents = {key: _agent_counts(path, episodes) for key, path in paths.items()}
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            done = {key: pool.submit(_agent_counts, path, episodes) for key, path in paths.items()}
+            agents = {key: f.result() for key, f in done.items()}
+    players = {"reactive": count_steps(env, lambda obs: player["p"].act(obs), reset, episodes)}
+    return {"players": players, "agents": agents}
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description="Count what the places agents do with their steps.")
     parser.add_argument("--episodes", type=int, default=EPISODES, help="episodes per agent and way of playing")
     parser.add_argument("--out", default=str(DATA / "behaviour" / "places.json"))
+    parser.add_argument("--workers", type=int, default=1, help="processes counting agents side by side")
     args = parser.parse_args(argv)
     revision = git_revision()
     result = {"world": "places", "episodes": args.episodes, "seed": SEED, "git": revision, "cpu": cpu_name(),
               "counts": "per episode: return; new = steps paid; wasted = forward steps not paid; bumps; turns",
-              **places_behaviour(episodes=args.episodes)}
+              **places_behaviour(episodes=args.episodes, workers=args.workers)}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1) + "\n")

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["record_games", "clone", "play", "warm_start", "WARM_PLAYERS", "IGNORE"]
+__all__ = ["record_games", "clone", "play", "warm_start", "WARM_PLAYERS", "IGNORE", "linear_probe"]
 
 IGNORE = -100  # the padded action: cross_entropy's ignore_index
 
@@ -98,6 +98,42 @@ def clone(memory: nn.Module, obs: torch.Tensor, actions: torch.Tensor, num_actio
         losses.append(loss.item())
     agent.losses = losses
     return agent.eval()
+
+
+def linear_probe(features: torch.Tensor, labels: torch.Tensor, fit_games: int, steps: int = 500,
+                 lr: float = 0.01, seed: int = 0) -> float:
+    """Does a belief hold a yes/no answer in a form a linear read-out can use? Fits logistic
+    regression from ``features`` (G, T, H) to ``labels`` (G, T: 0, 1, or IGNORE where a step
+    asks nothing) on the first ``fit_games`` games (features standardised by their statistics,
+    full-batch Adam, ``steps`` steps) and returns its accuracy on the other games. A policy
+    head is linear too: what this probe cannot read, the head reads no better."""
+    if features.dim() != 3 or labels.shape != features.shape[:2]:
+        raise ValueError(f"features (G, T, H) and labels (G, T) expected; got {tuple(features.shape)} "
+                         f"and {tuple(labels.shape)}")
+    if not 0 < fit_games < len(features):
+        raise ValueError(f"fit_games must leave games on both sides of the split; got {fit_games} of {len(features)}")
+    asked = labels != IGNORE
+    if not bool(((labels[asked] == 0) | (labels[asked] == 1)).all()):
+        raise ValueError("labels must be 0, 1 or IGNORE")
+    fit, held = asked.clone(), asked.clone()
+    fit[fit_games:], held[:fit_games] = False, False
+    x, y = features.detach().float(), labels.float()
+    mu, sd = x[fit].mean(0), x[fit].std(0) + 1e-6
+    head = nn.Linear(x.shape[-1], 1)
+    with torch.no_grad():  # initial weights of the seed's, whatever the global generator holds
+        g = torch.Generator().manual_seed(seed)
+        bound = 1 / x.shape[-1] ** 0.5
+        head.weight.uniform_(-bound, bound, generator=g)
+        head.bias.uniform_(-bound, bound, generator=g)
+    optimizer = torch.optim.Adam(head.parameters(), lr=lr)
+    for _ in range(steps):
+        loss = nn.functional.binary_cross_entropy_with_logits(head((x[fit] - mu) / sd)[:, 0], y[fit])
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with torch.no_grad():
+        guess = (head((x[held] - mu) / sd)[:, 0] > 0).float()
+    return float((guess == y[held]).float().mean())
 
 
 @torch.inference_mode()

@@ -68,14 +68,14 @@ from .camera import (CAMERA_HEIGHT, FOV_DEG, MAX_DEPTH, MIN_DEPTH, NUM_RAYS, WAL
                      column_angles, depth_image)
 from .env import (AGENT_RADIUS, AREA_RADIUS, AREA_REWARD, EPISODE_STEPS, FORWARD, LATENT_BOUND, LEFT, NAVIGATION,
                   RIGHT, STEP, TURN, VAE_PATH, NavigationEnv, NavigationVectorEnv, bench, load_vae)
-from .explorer import (WALK_STEPS, ExplorerPlayer, RandomPlayer, ReactivePlayer, plan_in_turn, play, play_explorer,
-                       random_walk_images)
+from .explorer import (WALK_STEPS, ExplorerPlayer, RandomPlayer, ReactivePlayer, labelled_walks, plan_in_turn, play,
+                       play_explorer, random_walk_images)
 from .plans import CELL, PLANS, FloorPlan, plan_names
 from .vae import IMAGE_SIZE, LATENT_SIZE, BetaVAE
 
 __all__ = [
     "FloorPlan", "plan_names", "cast_rays", "column_angles", "depth_image", "NavigationEnv", "NAVIGATION",
-    "random_walk_images", "load_vae", "EPISODE_STEPS", "ExplorerPlayer", "play_explorer",
+    "random_walk_images", "labelled_walks", "load_vae", "EPISODE_STEPS", "ExplorerPlayer", "play_explorer",
     "ReactivePlayer", "RandomPlayer", "play", "plan_in_turn", "NavigationVectorEnv", "BetaVAE", "bench", "LEFT", "RIGHT",
     "FORWARD", "NUM_RAYS", "FOV_DEG", "CAMERA_HEIGHT",
     "WALL_HEIGHT", "MIN_DEPTH", "MAX_DEPTH", "AGENT_RADIUS", "AREA_RADIUS", "AREA_REWARD", "STEP", "TURN",

@@ -30,6 +30,46 @@ def random_walk_images(num: int, seed: int = 0, plans=None, episode_steps: int =
     return images
 
 
+def labelled_walks(walker: NavigationEnv, num: int, seed: int = 0, encoder=None):
+    """Random walks labelled with the question a memory of places answers: *is this place new?*
+
+    ``num`` episodes of uniform actions on ``walker`` (env seeds seed, seed + 1, ...). Returns
+    the observation after each move, (num, T, F), and its label, (num, T): 1 where a forward
+    move was paid (it reached a new area), 0 where it reached ground already paid for, and
+    ``IGNORE`` (-100) at turns and at moves stopped by a wall, which are never paid and whose
+    image shows the wall. With ``encoder`` (a BetaVAE in eval mode), the latent part of every
+    observation is the encoder's code of its depth image, computed a walk per batched call
+    (``encode_each``: the same bits as a walker with that encoder, at a fraction of its cost),
+    so that the walker itself can use an encoder that returns zeros."""
+    import torch
+
+    from .env import LATENT_BOUND
+
+    if num < 1:
+        raise ValueError(f"num must be >= 1; got {num}")
+    world = getattr(walker, "unwrapped", walker)
+    rng = np.random.default_rng(seed)
+    steps, size = world.episode_steps, world.observation_space.shape[0]
+    obs = np.zeros((num, steps, size), np.float32)
+    images = np.zeros((num, steps, IMAGE_SIZE, IMAGE_SIZE), np.float32) if encoder is not None else None
+    paid = np.full((num, steps), -100, dtype=np.int64)
+    for g in range(num):
+        world.reset(seed=seed + g)
+        for t in range(steps):
+            action = int(rng.integers(3))
+            obs[g, t], reward, _, _, info = world.step(action)
+            if images is not None:
+                images[g, t] = world.depth()
+            if action == FORWARD and not info["collided"]:
+                paid[g, t] = int(reward > 0)
+    if images is not None:
+        flat = torch.from_numpy(images.reshape(num * steps, IMAGE_SIZE, IMAGE_SIZE))
+        with torch.inference_mode():
+            z = torch.cat([encoder.encode_each(flat[k:k + steps]) for k in range(0, len(flat), steps)])
+        obs[..., world.layout["latent"]] = z.clamp(-LATENT_BOUND, LATENT_BOUND).reshape(num, steps, -1).numpy()
+    return torch.from_numpy(obs), torch.from_numpy(paid)
+
+
 def playing(env, player) -> NavigationEnv:
     """The NavigationEnv under ``env`` (gymnasium wrappers removed), checked to be in an episode."""
     world = getattr(env, "unwrapped", env)
