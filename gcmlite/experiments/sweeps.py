@@ -348,7 +348,8 @@ PLACES_HARNESS = {
     "quick": {"variants": ("horizon",), "models": ("mlp",), "seeds": (0,), "total_steps": 20_000},
     "book": {"variants": tuple(PLACES_HARNESS_VARIANTS), "models": ("mlp", "lstm", "gcm_temporal", "gcm_spatial"),
              "seeds": (0, 1, 2), "total_steps": 500_000},
-    "paper": {"variants": tuple(PLACES_HARNESS_VARIANTS), "models": tuple(PLACES_CORE), "seeds": (0, 1, 2),
+    "paper": {"variants": tuple(v for v in PLACES_HARNESS_VARIANTS if v != "batch_2m"),  # all at 10M steps
+              "models": tuple(PLACES_CORE), "seeds": (0, 1, 2),
               "total_steps": 10_000_000},
 }
 
