@@ -336,11 +336,12 @@ def places_runs(scale_name: str | None = None, base: PPOConfig | None = None) ->
 #: - "batch_2m": "batch" for 2M steps, four times the book's budget (the paper's is 10M).
 PLACES_REACTIVE = {"clear": 1.0, "turn_prob": 0.15}  # data/floors/navigation.json["places"]["reactive"]
 PLACES_WARM = {"player": "reactive", "kwargs": PLACES_REACTIVE, "games": 100, "steps": 1000}
-PLACES_BATCH = {"gamma": 0.99, "gae_lambda": 1.0, "num_steps": 128, "update_epochs": 4, "num_minibatches": 4}
+PLACES_HORIZON = {"gamma": 0.99, "gae_lambda": 1.0}  # the paper's return for navigation
+PLACES_BATCH = {**PLACES_HORIZON, "num_steps": 128, "update_epochs": 4, "num_minibatches": 4}
 PLACES_HARNESS_VARIANTS = {
-    "horizon": {"gamma": 0.99, "gae_lambda": 1.0},
+    "horizon": PLACES_HORIZON,
     "warm": {"warm_start": PLACES_WARM},
-    "warm_horizon": {"gamma": 0.99, "gae_lambda": 1.0, "warm_start": PLACES_WARM},
+    "warm_horizon": {**PLACES_HORIZON, "warm_start": PLACES_WARM},
     "batch": PLACES_BATCH,
     "batch_2m": {**PLACES_BATCH, "total_steps": 2_000_000},
 }
