@@ -333,23 +333,29 @@ def places_runs(scale_name: str | None = None, base: PPOConfig | None = None) ->
 #: - "batch": horizon's return, and 1,024 steps a batch (8 envs x 128 steps: the paper's
 #:   navigation batch) used in 4 passes of 4 minibatches of 2 envs, where the defaults take 20
 #:   passes over 256 steps (chosen on CartPole, whose episodes are short and rewards dense);
-#: - "batch_2m": "batch" for 2M steps, four times the book's budget (the paper's is 10M).
+#: - "batch_2m": "batch" for 2M steps, four times the book's budget (the paper's is 10M);
+#: - "batch_2m_aux": "batch_2m" with the loss of PPOConfig.reward_aux (weight PLACES_REWARD_AUX,
+#:   the value loss's): the belief is asked, at every step, whether the step before paid, was
+#:   free or cost. Not a harness for the comparison but a probe of it: does a memory that is
+#:   taught to recognise places, rather than left to find out from the return, then pay?
 PLACES_REACTIVE = {"clear": 1.0, "turn_prob": 0.15}  # data/floors/navigation.json["places"]["reactive"]
 PLACES_WARM = {"player": "reactive", "kwargs": PLACES_REACTIVE, "games": 100, "steps": 1000}
 PLACES_HORIZON = {"gamma": 0.99, "gae_lambda": 1.0}  # the paper's return for navigation
 PLACES_BATCH = {**PLACES_HORIZON, "num_steps": 128, "update_epochs": 4, "num_minibatches": 4}
+PLACES_REWARD_AUX = 0.5  # as much weight as the value loss (PPOConfig.vf_coef)
 PLACES_HARNESS_VARIANTS = {
     "horizon": PLACES_HORIZON,
     "warm": {"warm_start": PLACES_WARM},
     "warm_horizon": {**PLACES_HORIZON, "warm_start": PLACES_WARM},
     "batch": PLACES_BATCH,
     "batch_2m": {**PLACES_BATCH, "total_steps": 2_000_000},
+    "batch_2m_aux": {**PLACES_BATCH, "total_steps": 2_000_000, "reward_aux": PLACES_REWARD_AUX},
 }
 PLACES_HARNESS = {
     "quick": {"variants": ("horizon",), "models": ("mlp",), "seeds": (0,), "total_steps": 20_000},
     "book": {"variants": tuple(PLACES_HARNESS_VARIANTS), "models": ("mlp", "lstm", "gcm_temporal", "gcm_spatial"),
              "seeds": (0, 1, 2), "total_steps": 500_000},
-    "paper": {"variants": tuple(v for v in PLACES_HARNESS_VARIANTS if v != "batch_2m"),  # all at 10M steps
+    "paper": {"variants": tuple(v for v, f in PLACES_HARNESS_VARIANTS.items() if "total_steps" not in f),  # at 10M
               "models": tuple(PLACES_CORE), "seeds": (0, 1, 2),
               "total_steps": 10_000_000},
 }

@@ -102,16 +102,24 @@ class RunningNorm(nn.Module):
 class Agent(nn.Module):
     """A memory model followed by a policy head and a value head, both linear, and the running
     statistics that normalise its observations (``obs_norm``) and its rewards (``return_norm``,
-    of the discounted return; the value head predicts returns in those normalised units)."""
+    of the discounted return; the value head predicts returns in those normalised units). With
+    ``predict_reward``, a third linear head, ``reward``, reads the belief for the loss of
+    ``PPOConfig.reward_aux`` (else ``reward`` is None)."""
 
     def __init__(self, memory: nn.Module, num_actions: int, obs_norm: RunningNorm | None = None,
-                 return_norm: RunningNorm | None = None):
+                 return_norm: RunningNorm | None = None, predict_reward: bool = False):
         super().__init__()
         self.memory = memory
         self.policy = nn.Linear(memory.hidden_size, num_actions)
         self.value = nn.Linear(memory.hidden_size, 1)
         nn.init.orthogonal_(self.policy.weight, 0.01)  # a near-uniform first policy
         nn.init.zeros_(self.policy.bias)
+        self.reward = None
+        if predict_reward:  # zero weights, drawn from nothing: the other weights are as without it
+            with torch.random.fork_rng(devices=[]):
+                self.reward = nn.Linear(memory.hidden_size, 3)
+            nn.init.zeros_(self.reward.weight)
+            nn.init.zeros_(self.reward.bias)
         self.obs_norm, self.return_norm = obs_norm, return_norm
 
     def normalize(self, obs: torch.Tensor) -> torch.Tensor:
@@ -127,6 +135,11 @@ class Agent(nn.Module):
         """The same on inputs already normalised (what rollouts store and replays read)."""
         y, state = self.memory(inputs, state, start)
         return self.policy(y), self.value(y).squeeze(-1), state
+
+    def heads_and_belief(self, inputs, state=None, start=None):
+        """:meth:`heads`, and the belief (B, T, |z|) the heads read."""
+        y, state = self.memory(inputs, state, start)
+        return self.policy(y), self.value(y).squeeze(-1), state, y
 
 
 def orthogonal_init(agent: Agent) -> Agent:
@@ -169,7 +182,7 @@ def make_agent(config: PPOConfig, env) -> "Agent":
         obs_norm = RunningNorm(size, keep)
     if config.reward_norm:
         return_norm = RunningNorm(1)
-    agent = Agent(memory, int(env.action_space.n), obs_norm, return_norm)
+    agent = Agent(memory, int(env.action_space.n), obs_norm, return_norm, predict_reward=config.reward_aux > 0)
     return orthogonal_init(agent) if config.ortho_init else agent
 
 

@@ -91,6 +91,11 @@ class PPOConfig:
     """weight of the value loss"""
     ent_coef: float = 0.0
     """weight of the entropy bonus"""
+    reward_aux: float = 0.0
+    """weight of an auxiliary loss that asks the memory what its last step earned: a linear head
+    on the belief at each step predicts whether the reward of the step before was negative, zero
+    or positive (UNREAL's reward prediction, read from the belief that has seen the step's
+    outcome); 0: no head and no loss"""
     kl_coef: float = 0.2
     """initial coefficient of the KL penalty (0: no penalty)"""
     kl_target: float = 0.01

@@ -16,6 +16,7 @@ from torch import nn
 from ..provenance import cpu_name, git_revision
 from .agent import Agent, make_agent
 from .config import REPLAYS, SMOOTHING_EPISODES, PPOConfig
+from .imitation import IGNORE
 from .rollout import Carry, collect, make_envs, replay_rows, segment_advantages
 
 
@@ -37,6 +38,8 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
         raise ValueError(f"unknown replay {config.replay!r}; choose one of {REPLAYS}")
     if config.kl_stop is not None and not config.kl_stop > 0:
         raise ValueError(f"kl_stop must be a positive multiple of kl_target, or None; got {config.kl_stop!r}")
+    if not (math.isfinite(config.reward_aux) and config.reward_aux >= 0):
+        raise ValueError(f"reward_aux must be a finite weight >= 0; got {config.reward_aux!r}")
     lo, hi = config.kl_coef_bounds
     if not 0 <= lo <= hi:
         raise ValueError(f"kl_coef_bounds must be (low, high) with 0 <= low <= high; got {config.kl_coef_bounds}")
@@ -82,6 +85,8 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
         # episode's first step) in parallel; the loss reads the segment's steps.
         x, start, state, columns = replay_rows(agent.memory, b, config.replay)
         seq = {k: b[k].transpose(0, 1) for k in ("action", "logp", "logits", "value")}  # (N, T, ...)
+        if agent.reward is not None:  # what each step's belief is asked: what the step before earned
+            seq["reward_class"] = reward_classes(b["reward"].T, b["start"].T)
         adv, ret = advantages.T, returns.T  # (N, T)
         envs_per_batch = N // config.num_minibatches
         stats, epochs = [], 0
@@ -90,12 +95,16 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
             for first in range(0, N, envs_per_batch):
                 idx = order[first:first + envs_per_batch]
                 width = int(columns[idx].max()) + 1  # the replayed columns this minibatch needs
-                logits, value, _ = agent.heads(x[idx, :width], state[idx], start[idx, :width])  # (n, L, A), (n, L)
+                # (n, L, A), (n, L), (n, L, |z|)
+                logits, value, _, y = agent.heads_and_belief(x[idx, :width], state[idx], start[idx, :width])
                 col = columns[idx]  # (n, T)
                 logits = logits.gather(1, col[..., None].expand(-1, -1, logits.shape[-1]))  # (n, T, A)
                 value = value.gather(1, col)  # (n, T)
+                guess = None
+                if agent.reward is not None:  # (n, T, 3)
+                    guess = agent.reward(y.gather(1, col[..., None].expand(-1, -1, y.shape[-1])))
                 stats.append(_ppo_loss(agent, optimizer, config, kl_coef, logits, value, idx, seq, adv, ret,
-                                       kl_limit))
+                                       kl_limit, guess))
                 if stats[-1]["stopped"]:
                     break
             if stats[-1]["stopped"]:  # the policy moved far enough for this update
@@ -115,6 +124,8 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
                "kl": kl, "kl_coef": kl_coef, "epochs": epochs, "first_ratio_error": stats[0]["ratio_error"],
                **{k: float(np.mean([s[k] for s in stats])) for k in ("policy_loss", "value_loss", "entropy")},
                "seconds": time.perf_counter() - t0}
+        if agent.reward is not None:
+            row["reward_loss"] = float(np.mean([s["reward_loss"] for s in stats]))
         rows.append(row)
         if on_iteration is not None:
             on_iteration(row)
@@ -151,9 +162,25 @@ def _check_given(agent, env) -> None:
                          f"the environment's observations have {size}")
 
 
-def _ppo_loss(agent, optimizer, config, kl_coef, logits, value, idx, seq, adv, ret, kl_limit=math.inf) -> dict:
+def reward_classes(reward: torch.Tensor, start: torch.Tensor) -> torch.Tensor:
+    """The labels of ``PPOConfig.reward_aux``'s loss for a segment's rewards and episode-start
+    flags (N, T): at step t, the class of the reward the step before earned (0 negative, 1
+    zero, 2 positive), which the belief at t has seen the outcome of; ``IGNORE`` at the
+    segment's first step (its reward lies in the segment before) and at an episode's first
+    step (no step of its episode came before it)."""
+    if reward.shape != start.shape or reward.dim() != 2:
+        raise ValueError(f"reward and start must both be (N, T); got {tuple(reward.shape)} and {tuple(start.shape)}")
+    labels = torch.full(reward.shape, IGNORE, dtype=torch.long)
+    before = reward[:, :-1]
+    labels[:, 1:] = torch.where(before < 0, 0, torch.where(before > 0, 2, 1))
+    return labels.masked_fill(start.bool(), IGNORE)
+
+
+def _ppo_loss(agent, optimizer, config, kl_coef, logits, value, idx, seq, adv, ret, kl_limit=math.inf,
+              guess=None) -> dict:
     """One gradient step on a minibatch of environments; returns its statistics. If the KL
-    from the rollout's policy already exceeds ``kl_limit``, no step is taken ("stopped")."""
+    from the rollout's policy already exceeds ``kl_limit``, no step is taken ("stopped").
+    ``guess``: the reward head's logits (n, T, 3), for ``config.reward_aux``'s loss."""
     logp_all = torch.log_softmax(logits, -1)  # (n, T, A)
     logp = logp_all.gather(-1, seq["action"][idx][..., None])[..., 0]  # (n, T)
     ratio = torch.exp(logp - seq["logp"][idx])
@@ -166,15 +193,22 @@ def _ppo_loss(agent, optimizer, config, kl_coef, logits, value, idx, seq, adv, r
     old_logp_all = torch.log_softmax(seq["logits"][idx], -1)
     kl = (old_logp_all.exp() * (old_logp_all - logp_all)).sum(-1).mean()  # KL(old || new)
     entropy = -(logp_all.exp() * logp_all).sum(-1).mean()
+    reward_loss = None
+    if guess is not None:
+        reward_loss = nn.functional.cross_entropy(guess.reshape(-1, 3), seq["reward_class"][idx].reshape(-1),
+                                                  ignore_index=IGNORE)
     stopped = kl.item() > kl_limit
     if not stopped:
         loss = policy_loss + config.vf_coef * value_loss + kl_coef * kl - config.ent_coef * entropy
+        if reward_loss is not None:
+            loss = loss + config.reward_aux * reward_loss
         optimizer.zero_grad()
         loss.backward()
         nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm)
         optimizer.step()
     return {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(), "entropy": entropy.item(),
-            "kl": kl.item(), "ratio_error": (ratio.detach() - 1).abs().max().item(), "stopped": stopped}
+            "kl": kl.item(), "ratio_error": (ratio.detach() - 1).abs().max().item(), "stopped": stopped,
+            **({} if reward_loss is None else {"reward_loss": reward_loss.item()})}
 
 
 def _progress(total: int, config: PPOConfig):
