@@ -75,3 +75,26 @@ def test_workers_count_the_same_as_one_process(tmp_path):
     one = places_behaviour(tmp_path, episodes=1, folders=("runs",))
     assert set(one["agents"]) == {"runs/lstm_seed0", "runs/lstm_seed1"}
     assert places_behaviour(tmp_path, episodes=1, folders=("runs",), workers=2) == one
+
+
+def test_agents_whose_weights_are_unchanged_keep_their_counts(tmp_path, monkeypatch):
+    from gcmlite.experiments import behaviour
+    from gcmlite.rl import train
+
+    def run(seed):
+        train(PPOConfig(memory="mlp", env_id=nav.NAVIGATION, env_kwargs=PLACES_WORLD, seed=seed, total_steps=32,
+                        num_envs=2, num_steps=16, update_epochs=1, progress=False),
+              out=tmp_path / "runs" / "mlp_seed0.json")
+
+    run(0)
+    first = behaviour.places_behaviour(tmp_path, episodes=1, folders=("runs",))
+    entry = first["agents"]["runs/mlp_seed0"]
+    assert entry["weights"] == behaviour.weights_digest(tmp_path / "runs" / "mlp_seed0.json")
+    counted = []
+    real = behaviour._agent_counts
+    monkeypatch.setattr(behaviour, "_agent_counts", lambda *a: counted.append(a) or real(*a))
+    assert behaviour.places_behaviour(tmp_path, episodes=1, folders=("runs",), known=first["agents"]) == first
+    assert counted == []  # nothing played again
+    run(1)  # new weights under the same name: counted again
+    again = behaviour.places_behaviour(tmp_path, episodes=1, folders=("runs",), known=first["agents"])
+    assert len(counted) == 1 and again["agents"]["runs/mlp_seed0"]["weights"] != entry["weights"]

@@ -9,6 +9,9 @@ not), "bumps" (into a wall) and "turns". Each agent is played twice: with its me
 its memory emptied before every step (``forget``), which shows what the memory is used for.
 
     python -m gcmlite.experiments.behaviour --workers 2   # writes data/behaviour/places.json
+
+Counting is slow (about a minute and a half of CPU per agent), so agents whose weights have not
+changed since the last count keep their counts; ``--rerun`` counts every agent again.
 """
 from __future__ import annotations
 
@@ -23,7 +26,8 @@ from .floors import EPISODES as EPISODES_FLOORS
 from .floors import SEED
 from .sweeps import PLACES_REACTIVE, PLACES_WORLD
 
-__all__ = ["COUNTS", "tally", "count_steps", "agent_behaviour", "places_behaviour", "FOLDERS", "EPISODES"]
+__all__ = ["COUNTS", "tally", "count_steps", "agent_behaviour", "places_behaviour", "weights_digest", "FOLDERS",
+           "EPISODES"]
 
 COUNTS = ("return", "new", "wasted", "bumps", "turns")
 #: Episodes per agent and per way of playing: the floors' own episodes (env seeds SEED, SEED + 1,
@@ -31,8 +35,8 @@ COUNTS = ("return", "new", "wasted", "bumps", "turns")
 #: about 0.1 from one set of 20 to the next.
 EPISODES = EPISODES_FLOORS["navigation"]
 #: The folders of places agents that are played: the book-scale runs at |z| = 32 and the harness
-#: that learns the floor (Chapter 9), at 500k and 2M steps.
-FOLDERS = ("places/z32", "places_harness/batch", "places_harness/batch_2m")
+#: that learns the floor (Chapter 9), at 500k and 2M steps, and at 2M with PPOConfig.reward_aux.
+FOLDERS = ("places/z32", "places_harness/batch", "places_harness/batch_2m", "places_harness/batch_2m_aux")
 
 
 def tally(actions, rewards, collided) -> dict[str, float]:
@@ -99,10 +103,21 @@ def _agent_counts(path: str, episodes: int) -> dict:
             "forget": agent_behaviour(agent, env, True, episodes)}
 
 
-def places_behaviour(data=None, episodes: int = EPISODES, folders=FOLDERS, workers: int = 1) -> dict:
+def weights_digest(path) -> str:
+    """The SHA-256 of a run's weights (the ``.pt`` beside its JSON): what its counts are of."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).with_suffix(".pt").read_bytes()).hexdigest()
+
+
+def places_behaviour(data=None, episodes: int = EPISODES, folders=FOLDERS, workers: int = 1,
+                     known: dict | None = None) -> dict:
     """The floor's reactive player and every agent found in ``folders`` under ``data`` (default
     data/), with and without memory, on the same episodes of the places world; ``workers``
-    processes count agents side by side (every episode is seeded, so the counts are the same)."""
+    processes count agents side by side (every episode is seeded, so the counts are the same).
+    Each agent's counts record the digest of the weights they were counted from (``weights``);
+    ``known``: counts from an earlier call on the same episodes, kept for every agent whose
+    weights have that digest still, so that only new or retrained agents are played."""
     import torch
 
     from ..rl.imitation import WARM_PLAYERS
@@ -120,15 +135,21 @@ def places_behaviour(data=None, episodes: int = EPISODES, folders=FOLDERS, worke
 
     paths = {f"{folder}/{path.stem}": str(path) for folder in folders
              for path in sorted((data / folder).glob("*.json"))}
+    digests = {key: weights_digest(path) for key, path in paths.items()}
+    known = known or {}
+    kept = {key: known[key] for key in paths if known.get(key, {}).get("weights") == digests[key]}
+    todo = {key: path for key, path in paths.items() if key not in kept}
     if workers == 1:
-        agents = {key: _agent_counts(path, episodes) for key, path in paths.items()}
+        counted = {key: _agent_counts(path, episodes) for key, path in todo.items()}
     else:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            done = {key: pool.submit(_agent_counts, path, episodes) for key, path in paths.items()}
-            agents = {key: f.result() for key, f in done.items()}
+            done = {key: pool.submit(_agent_counts, path, episodes) for key, path in todo.items()}
+            counted = {key: f.result() for key, f in done.items()}
+    counted = {key: {**c, "weights": digests[key]} for key, c in counted.items()}
+    agents = {key: kept[key] if key in kept else counted[key] for key in paths}
     players = {"reactive": count_steps(env, lambda obs: player["p"].act(obs), reset, episodes)}
     return {"players": players, "agents": agents}
 
@@ -138,12 +159,21 @@ def main(argv=None) -> None:
     parser.add_argument("--episodes", type=int, default=EPISODES, help="episodes per agent and way of playing")
     parser.add_argument("--out", default=str(DATA / "behaviour" / "places.json"))
     parser.add_argument("--workers", type=int, default=1, help="processes counting agents side by side")
+    parser.add_argument("--rerun", action="store_true",
+                        help="count every agent again (else the counts in --out of agents whose weights are "
+                             "unchanged are kept)")
     args = parser.parse_args(argv)
     revision = git_revision()
-    result = {"world": "places", "episodes": args.episodes, "seed": SEED, "git": revision, "cpu": cpu_name(),
-              "counts": "per episode: return; new = steps paid; wasted = forward steps not paid; bumps; turns",
-              **places_behaviour(episodes=args.episodes, workers=args.workers)}
     out = Path(args.out)
+    known = None
+    if out.exists() and not args.rerun:
+        before = json.loads(out.read_text())
+        if (before.get("episodes"), before.get("seed")) == (args.episodes, SEED):
+            known = before["agents"]
+    result = {"world": "places", "episodes": args.episodes, "seed": SEED, "git": revision, "cpu": cpu_name(),
+              "counts": "per episode: return; new = steps paid; wasted = forward steps not paid; bumps; turns; "
+                        "each agent's weights: the SHA-256 of the weights counted",
+              **places_behaviour(episodes=args.episodes, workers=args.workers, known=known)}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {out}: the reactive player and {len(result['agents'])} agents")
