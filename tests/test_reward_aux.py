@@ -71,3 +71,14 @@ def test_reward_aux_moves_the_memory_and_nothing_when_zero():
 def test_bad_reward_aux(bad):
     with pytest.raises(ValueError, match="reward_aux"):
         train(PPOConfig(memory="mlp", reward_aux=bad, **SMALL))
+
+
+def test_a_given_agent_must_have_the_head_exactly_when_the_loss_is_on():
+    env = gymnasium.make(STATELESS_CARTPOLE)
+    plain = make_agent(PPOConfig(memory="mlp", hidden_size=8), env)
+    headed = make_agent(PPOConfig(memory="mlp", hidden_size=8, reward_aux=0.5), env)
+    with pytest.raises(ValueError, match="has no reward head"):
+        train(PPOConfig(memory="mlp", reward_aux=0.5, **SMALL), agent=plain)
+    with pytest.raises(ValueError, match="has a reward head"):
+        train(PPOConfig(memory="mlp", **SMALL), agent=headed)
+    assert train(PPOConfig(memory="mlp", reward_aux=0.5, **SMALL), agent=headed)["metrics"][0]["reward_loss"] > 0

@@ -133,8 +133,8 @@ class Agent(nn.Module):
 
     def heads(self, inputs, state=None, start=None):
         """The same on inputs already normalised (what rollouts store and replays read)."""
-        y, state = self.memory(inputs, state, start)
-        return self.policy(y), self.value(y).squeeze(-1), state
+        logits, value, state, _ = self.heads_and_belief(inputs, state, start)
+        return logits, value, state
 
     def heads_and_belief(self, inputs, state=None, start=None):
         """:meth:`heads`, and the belief (B, T, |z|) the heads read."""

@@ -59,6 +59,10 @@ def train(config: PPOConfig, out: str | Path | None = None, revision: str | None
             games.close()
     else:
         _check_given(agent, vec.envs[0])
+    if (agent.reward is not None) != (config.reward_aux > 0):  # a loss without its head, or a head without its loss
+        raise ValueError(f"reward_aux={config.reward_aux} needs an agent with a reward head exactly when it is > 0; "
+                         f"the agent {'has a' if agent.reward is not None else 'has no'} reward head "
+                         "(make_agent builds one from a config with reward_aux > 0)")
     optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate, eps=1e-5)
     sampler = torch.Generator().manual_seed(config.seed)
     N, T = config.num_envs, config.num_steps
