@@ -13,6 +13,7 @@ def all_priors(obs_size: int):
         "temporal": g.TemporalPrior((1, 2)),
         "temporal_far": g.TemporalPrior((3, 5)),
         "spatial": g.SpatialPrior(1.0, slice(0, 2)),
+        "spatial_ahead": g.SpatialPrior(1.0, slice(0, 2), query=lambda o: o[..., :2] + o[..., 2:4]),
         "latent_cos": g.LatentPrior(None, 0.6, "cosine"),
         "latent_l2": g.LatentPrior(torch.nn.Linear(obs_size, 3), 1.5, "l2"),
         "identity": g.IdentityPrior(lambda o: (o[..., 2] > 0).long(), ignore=None),

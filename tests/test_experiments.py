@@ -111,9 +111,14 @@ def test_places_harness_probes_differ_from_places_only_where_they_say():
 
     from gcmlite.experiments import sweeps
 
+    from dataclasses import replace
+
     places = {(ex.label(c), c.seed): c for c in ex.places_runs("book") if c.hidden_size == 32}
+    # the ahead prior is not in the places sweep: its twin is the spatial GCM looking ahead
+    for seed in (0, 1, 2):
+        places["gcm_ahead", seed] = replace(places["gcm_spatial", seed], gcm_prior="ahead")
     runs = ex.places_harness_runs("book")
-    assert len(runs) == len(sweeps.PLACES_HARNESS_VARIANTS) * 4 * 3
+    assert len(runs) == len(sweeps.PLACES_HARNESS_VARIANTS) * 5 * 3
     assert {c.extra["subdir"] for c in runs} == set(sweeps.PLACES_HARNESS_VARIANTS)
     for c in runs:
         fields = sweeps.PLACES_HARNESS_VARIANTS[c.extra["subdir"]]

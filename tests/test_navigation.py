@@ -570,3 +570,20 @@ def test_labelled_walks_label_every_free_forward_move_by_whether_it_paid():
     assert torch.equal(coded, seeing) and torch.equal(paid_coded, paid[:2])
     with pytest.raises(ValueError, match="num must be >= 1"):
         nav.labelled_walks(walker, 0)
+
+
+def test_the_ahead_prior_links_the_place_a_forward_step_would_reach():
+    """gcm_prior="ahead": the spatial prior around the point one step ahead, in the start frame
+    the observation gives (position ahead/left of the start, heading as sin and cos of the
+    angle turned); the agent keeps the heading unnormalised, as it does the position."""
+    from gcmlite.rl import PPOConfig, make_agent
+    env = env_at([1.5, 1.0], 0.3, observation="latent")
+    # two steps, then half a turn on the spot: the last observation faces the first's place
+    x = torch.tensor(np.stack([env.step(a)[0] for a in [FORWARD, FORWARD] + [LEFT] * 6]))[None]
+    agent = make_agent(PPOConfig(memory="gcm", gcm_prior="ahead", spatial_radius=0.1), env)
+    e = agent.memory.edges(agent.normalize(x))
+    assert list(zip(e.query.tolist(), e.key.tolist())) == [(7, 0)]
+    heading = env.layout["heading"]
+    assert agent.obs_norm.keep[heading].all()
+    plain = make_agent(PPOConfig(memory="gcm", gcm_prior="spatial"), env)
+    assert not plain.obs_norm.keep[heading].any()

@@ -200,3 +200,21 @@ def test_the_causal_mask_is_made_once_per_call_and_shared_by_every_prior():
     # a new vertex is its own candidate only when asked, and never a later one's
     new_vs_new = lambda m: m[:, :, -4:].diagonal(dim1=1, dim2=2)  # (B, T): vertex t with itself
     assert not new_vs_new(mask).any() and new_vs_new(v.candidates(True)).all()
+
+
+def test_spatial_with_a_query_links_what_lies_around_the_point_it_names():
+    """query=f: vertex t links to the earlier vertices within c of f(o_t), not of p(o_t).
+    Features: x, y, and a direction (dx, dy); the query is the point one unit along it."""
+    walk = [[0.0, 0.0, 1.0, 0.0], [1.0, 0.0, -1.0, 0.0], [3.0, 0.0, -1.0, 0.0], [2.0, 0.0, 1.0, 0.0]]
+    ahead = g.SpatialPrior(0.1, [0, 1], query=lambda o: o[..., :2] + o[..., 2:4])
+    # 1 looks back at 0's place; 2 looks at (2, 0), where nothing stood before; 3 looks at 2's
+    assert neighbours(ahead, walk) == {0: [], 1: [0], 2: [], 3: [2]}
+    # the query defaults to the position itself: the paper's prior
+    same = g.SpatialPrior(1.0, [0, 1], query=[0, 1])
+    assert neighbours(same, walk) == neighbours(g.SpatialPrior(1.0, [0, 1]), walk)
+
+
+def test_spatial_refuses_a_query_of_another_shape():
+    walk = torch.zeros(1, 3, 4)
+    with pytest.raises(ValueError, match=r"query returned shape \(1, 3, 3\); expected \(1, 3, 2\)"):
+        neighbours(g.SpatialPrior(0.5, [0, 1], query=[0, 1, 2]), walk)

@@ -208,34 +208,43 @@ class SpatialPrior(Prior):
         radius: c, in the units of the position.
         position: p, which features of an observation are its position: an index, a slice, a
             list of indices, or a function (B, M, F) -> (B, M, P).
+        query: q, the point around which a new vertex looks for its neighbours, selected or
+            computed from its observation as ``position`` is; None (the paper's prior): its own
+            position. With q(o_t) the place a step ahead, N(o_t) holds the earlier observations
+            taken there: ``||p(o_i) - q(o_t)|| <= c``.
     """
 
-    def __init__(self, radius: float, position: Selector):
+    def __init__(self, radius: float, position: Selector, query: Selector | None = None):
         super().__init__()
         if not radius >= 0:
             raise ValueError(f"SpatialPrior radius must be >= 0; got {radius!r}")
         check_selector(position, "SpatialPrior position")
+        if query is not None:
+            check_selector(query, "SpatialPrior query")
         self.radius = float(radius)
-        self.position = position
+        self.position, self.query = position, query
 
     def dense(self, v: Vertices) -> Tensor:
         p = select(v.obs, self.position, "SpatialPrior position")  # (B, M, P)
         if p.shape[:-1] != v.obs.shape[:-1] or p.dim() != 3:
             B, M, _ = v.obs.shape
             raise ValueError(f"SpatialPrior position function returned shape {tuple(p.shape)}; expected ({B}, {M}, P)")
+        q = p[:, -v.num_new:] if self.query is None else select(v.obs[:, -v.num_new:], self.query, "SpatialPrior query")
+        if q.shape != (p.shape[0], v.num_new, p.shape[-1]):  # (B, T, P): where each new vertex looks
+            raise ValueError(f"SpatialPrior query returned shape {tuple(q.shape)}; expected {(p.shape[0], v.num_new, p.shape[-1])}")
         # Exact distances: cdist's default switches to a faster matmul formula past 25 points,
         # whose rounding flips pairs that lie near the radius.
-        d = torch.cdist(p[:, -v.num_new:], p, compute_mode="donot_use_mm_for_euclid_dist")  # (B, T, M)
+        d = torch.cdist(q, p, compute_mode="donot_use_mm_for_euclid_dist")  # (B, T, M)
         # Pairs at the radius link whatever the rounding of their positions: a world that steps
         # 0.25 m stores positions rounded to float32, and such a step then measures a few
         # roundings (eps * |p|) above or below 0.25. The slack depends on the pair alone.
-        size = p.abs().amax(-1) if p.shape[-1] else p.new_zeros(p.shape[:-1])  # (B, M)
+        big_q, big_p = (x.abs().amax(-1) if x.shape[-1] else x.new_zeros(x.shape[:-1]) for x in (q, p))  # (B, n)
         eps = torch.finfo(d.dtype).eps if d.is_floating_point() else 0.0
-        slack = 8 * eps * (self.radius + size[:, -v.num_new:, None] + size[:, None, :])  # (B, T, M)
+        slack = 8 * eps * (self.radius + big_q[:, :, None] + big_p[:, None, :])  # (B, T, M)
         return (d <= self.radius + slack) & v.candidates()
 
     def extra_repr(self) -> str:
-        return f"radius={self.radius}"
+        return f"radius={self.radius}" + ("" if self.query is None else ", query")
 
 
 class LatentPrior(Prior):

@@ -301,11 +301,14 @@ REVISIT_COST = 0.015  # the smallest of floors.COST_SCAN at which no memory scor
 PLACES_WORLD = {"revisit_cost": REVISIT_COST, "feel_bumps": True}
 PLACES_MODELS = {**NAVIGATION_MODELS,
                  "gcm_learned": {"memory": "gcm", "gcm_prior": "learned", "learned_obs": True},  # phi reads o_i, o_t
-                 "gcm_learned_time": {"memory": "gcm", "gcm_prior": "learned"}}  # the paper's Eq. (10)
+                 "gcm_learned_time": {"memory": "gcm", "gcm_prior": "learned"},  # the paper's Eq. (10)
+                 # not the paper's: the spatial prior around the place a forward step would reach,
+                 # which is what deciding to step asks (Chapter 9); a probe of the harness sweep
+                 "gcm_ahead": {"memory": "gcm", "gcm_prior": "ahead"}}
 PLACES_CORE = ("gcm_spatial", "gcm_temporal", "gcm_learned", "mlp", "lstm")
 PLACES = {
     "quick": {"runs": {16: ("gcm_spatial", "gcm_empty")}, "seeds": (0,), "total_steps": 100_000},
-    "book": {"runs": {32: tuple(m for m in PLACES_MODELS if m not in ("gru", "dnc")), 16: PLACES_CORE,
+    "book": {"runs": {32: tuple(m for m in PLACES_MODELS if m not in ("gru", "dnc", "gcm_ahead")), 16: PLACES_CORE,
                       8: PLACES_CORE}, "seeds": (0, 1, 2), "total_steps": 500_000},
     "paper": {"runs": {z: tuple(PLACES_MODELS) for z in (8, 16, 32)}, "seeds": (0, 1, 2), "total_steps": 10_000_000},
 }
@@ -353,7 +356,8 @@ PLACES_HARNESS_VARIANTS = {
 }
 PLACES_HARNESS = {
     "quick": {"variants": ("horizon",), "models": ("mlp",), "seeds": (0,), "total_steps": 20_000},
-    "book": {"variants": tuple(PLACES_HARNESS_VARIANTS), "models": ("mlp", "lstm", "gcm_temporal", "gcm_spatial"),
+    "book": {"variants": tuple(PLACES_HARNESS_VARIANTS),
+             "models": ("mlp", "lstm", "gcm_temporal", "gcm_spatial", "gcm_ahead"),
              "seeds": (0, 1, 2), "total_steps": 500_000},
     "paper": {"variants": tuple(v for v, f in PLACES_HARNESS_VARIANTS.items() if "total_steps" not in f),  # at 10M
               "models": tuple(PLACES_CORE), "seeds": (0, 1, 2),

@@ -38,6 +38,9 @@ def make_prior(config: PPOConfig, layout: dict[str, slice] | None = None, obs_si
             priors.append(IdentityPrior(part(a), part(b), ignore=0.0))
         elif name == "spatial":
             priors.append(SpatialPrior(config.spatial_radius, part("position")))
+        elif name == "ahead":
+            ahead = LookAhead(part("position"), part("heading"), config.ahead_step)
+            priors.append(SpatialPrior(config.spatial_radius, part("position"), query=ahead))
         elif name == "learned":
             priors.append(learned_prior(config, obs_size))
         else:
@@ -46,6 +49,20 @@ def make_prior(config: PPOConfig, layout: dict[str, slice] | None = None, obs_si
     for p in priors[1:]:
         prior = prior | p
     return prior
+
+
+class LookAhead:
+    """The place a forward step of ``step`` would reach, from the navigation world's observation:
+    its position is metres ahead of and left of the start, its heading the sine and cosine of
+    the angle turned since the start, so one step on is position + step (cos, sin). The query
+    of the ahead prior: (B, M, F) -> (B, M, 2)."""
+
+    def __init__(self, position: slice, heading: slice, step: float):
+        self.position, self.heading, self.step = position, heading, float(step)
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        sin, cos = obs[..., self.heading].unbind(-1)
+        return obs[..., self.position] + self.step * torch.stack([cos, sin], dim=-1)
 
 
 def learned_prior(config: PPOConfig, obs_size: int | None) -> LearnedPrior:
@@ -176,7 +193,10 @@ def make_agent(config: PPOConfig, env) -> "Agent":
     obs_norm = return_norm = None
     if config.obs_norm:
         keep = torch.zeros(size, dtype=torch.bool)
-        for name in RAW_PARTS:
+        # the priors read these parts as the world gives them; the ahead prior reads the heading too
+        ahead = config.memory == "gcm" and "ahead" in config.gcm_prior.split("+")
+        raw = RAW_PARTS + (("heading",) if ahead else ())
+        for name in raw:
             if layout and name in layout:
                 keep[layout[name]] = True
         obs_norm = RunningNorm(size, keep)

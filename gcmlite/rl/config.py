@@ -36,7 +36,10 @@ class PPOConfig:
     """the identity prior links o_i to o_t when part a of o_i equals part b of o_t (a, b: names
     in the environment's observation layout); empty parts never link"""
     spatial_radius: float = 1.0
-    """the spatial prior links observations taken within this distance (the "position" part)"""
+    """the spatial prior links observations taken within this distance (the "position" part);
+    the ahead prior, those taken within it of the place a forward step would reach"""
+    ahead_step: float = 0.25
+    """the ahead prior looks this far along the heading (the navigation world's forward step)"""
     gcm_graph_layers: int | None = None
     """how many of GCM's two layers are graph layers (1: the paper's FlatLocal); None: both"""
     gcm_aggregation: str = "sum"
@@ -117,7 +120,7 @@ class PPOConfig:
 
 
 #: Prior names of ``PPOConfig.gcm_prior``.
-PRIORS = ("empty", "dense", "temporal", "identity", "spatial", "learned")
+PRIORS = ("empty", "dense", "temporal", "identity", "spatial", "ahead", "learned")
 
 
 #: What the harness did before these options existed: a results file without a field ran so.
