@@ -116,7 +116,8 @@ def test_places_harness_probes_differ_from_places_only_where_they_say():
     places = {(ex.label(c), c.seed): c for c in ex.places_runs("book") if c.hidden_size == 32}
     # the ahead prior is not in the places sweep: its twin is the spatial GCM looking ahead
     for seed in (0, 1, 2):
-        places["gcm_ahead", seed] = replace(places["gcm_spatial", seed], gcm_prior="ahead")
+        places["gcm_ahead", seed] = replace(places["gcm_spatial", seed], gcm_prior="ahead",
+                                            spatial_radius=sweeps.AHEAD_RADIUS)
     runs = ex.places_harness_runs("book")
     assert len(runs) == len(sweeps.PLACES_HARNESS_VARIANTS) * 5 * 3
     assert {c.extra["subdir"] for c in runs} == set(sweeps.PLACES_HARNESS_VARIANTS)
@@ -185,3 +186,12 @@ def test_plot_curves_draws_every_model_once_and_the_reference_lines():
     assert [t.get_text() for t in fig.legends[0].texts] == ["a (2)", "b (1)", "floor", "ceiling"]
     assert [ax.get_title() for ax in fig.axes] == ["n = 8", "n = 10"]
     assert plot_curves({8: {}}, ["a"], {}, str) is None
+
+
+def test_the_ahead_prior_looks_a_step_ahead_within_the_rewards_radius():
+    from gcmlite.experiments import sweeps
+    from gcmlite.worlds.navigation import env as nav_env
+    ahead = sweeps.PLACES_MODELS["gcm_ahead"]
+    assert ahead["spatial_radius"] == nav_env.AREA_RADIUS < nav_env.STEP
+    from gcmlite.rl import PPOConfig
+    assert PPOConfig().ahead_step == nav_env.STEP

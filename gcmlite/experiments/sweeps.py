@@ -297,6 +297,11 @@ def navigation_runs(scale_name: str | None = None, base: PPOConfig | None = None
 #: navigation.json); here a forward step that finds nothing new, onto ground already paid for or
 #: into a wall, costs REVISIT_COST, and the agent feels its bumps (a reactive policy avoids
 #: walls without memory). Camera, VAE, actions and position are the paper's.
+#: The ahead prior's radius: the reward's (navigation.AREA_RADIUS), so that a neighbour of the
+#: place ahead means the step there finds nothing new. It is below the 0.25 m step, so the place
+#: the agent stands on is not a neighbour; at 0.25 m it always is, and a mean over the
+#: neighbours dilutes what lies ahead (Chapter 9's detectors measure both).
+AHEAD_RADIUS = 0.2
 REVISIT_COST = 0.015  # the smallest of floors.COST_SCAN at which no memory scores <= 40% of perfect memory
 PLACES_WORLD = {"revisit_cost": REVISIT_COST, "feel_bumps": True}
 PLACES_MODELS = {**NAVIGATION_MODELS,
@@ -304,7 +309,7 @@ PLACES_MODELS = {**NAVIGATION_MODELS,
                  "gcm_learned_time": {"memory": "gcm", "gcm_prior": "learned"},  # the paper's Eq. (10)
                  # not the paper's: the spatial prior around the place a forward step would reach,
                  # which is what deciding to step asks (Chapter 9); a probe of the harness sweep
-                 "gcm_ahead": {"memory": "gcm", "gcm_prior": "ahead"}}
+                 "gcm_ahead": {"memory": "gcm", "gcm_prior": "ahead", "spatial_radius": AHEAD_RADIUS}}
 PLACES_CORE = ("gcm_spatial", "gcm_temporal", "gcm_learned", "mlp", "lstm")
 PLACES = {
     "quick": {"runs": {16: ("gcm_spatial", "gcm_empty")}, "seeds": (0,), "total_steps": 100_000},
