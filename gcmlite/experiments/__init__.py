@@ -28,7 +28,7 @@ chapters read from the results files), ``floors`` (each task's floor and ceiling
 from ..provenance import DATA
 from .runner import load_runs, main, run_all, run_path
 from .summaries import FINAL_ITERATIONS, confidence_band, curve, final_return, stability, steps_to_reach
-from .sweeps import (CARTPOLE, CARTPOLE_HARNESS, CARTPOLE_STABILITY, CARTPOLE_VALUE, CONCENTRATION,
+from .sweeps import (AHEAD_RADIUS, CARTPOLE, CARTPOLE_HARNESS, CARTPOLE_STABILITY, CARTPOLE_VALUE, CONCENTRATION,
                      CONCENTRATION_HARNESS, CONCENTRATION_HARNESS_VARIANTS,
                      CONCENTRATION_MODELS, EXPERIMENTS, FULL_CARTPOLE, HARNESS_VARIANTS, NAV_RADIUS, NAVIGATION,
                      NAVIGATION_MODELS, PAPER_PPO, PAPER_VF_COEF, PLACES, PLACES_HARNESS, PLACES_HARNESS_VARIANTS,
@@ -43,7 +43,7 @@ __all__ = ["scale", "base_config", "PAPER_PPO", "RLLIB_DEFAULTS", "CARTPOLE", "c
            "STABILITY_VARIANTS", "STABILITY_RUNS", "CARTPOLE_STABILITY", "cartpole_stability_runs",
            "CARTPOLE_VALUE", "cartpole_value_runs", "PAPER_VF_COEF", "SCALES", "EXPERIMENTS",
            "CONCENTRATION", "CONCENTRATION_MODELS", "concentration_runs", "CONCENTRATION_HARNESS",
-           "CONCENTRATION_HARNESS_VARIANTS", "concentration_harness_runs", "NAV_RADIUS",
+           "CONCENTRATION_HARNESS_VARIANTS", "concentration_harness_runs", "NAV_RADIUS", "AHEAD_RADIUS",
            "NAVIGATION", "NAVIGATION_MODELS", "navigation_runs", "PLACES", "PLACES_MODELS", "PLACES_WORLD",
            "REVISIT_COST", "places_runs", "PLACES_HARNESS", "PLACES_HARNESS_VARIANTS", "places_harness_runs",
            "run_all", "run_path", "label", "main",
