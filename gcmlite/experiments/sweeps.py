@@ -315,7 +315,8 @@ PLACES = {
     "quick": {"runs": {16: ("gcm_spatial", "gcm_empty")}, "seeds": (0,), "total_steps": 100_000},
     "book": {"runs": {32: tuple(m for m in PLACES_MODELS if m not in ("gru", "dnc", "gcm_ahead")), 16: PLACES_CORE,
                       8: PLACES_CORE}, "seeds": (0, 1, 2), "total_steps": 500_000},
-    "paper": {"runs": {z: tuple(PLACES_MODELS) for z in (8, 16, 32)}, "seeds": (0, 1, 2), "total_steps": 10_000_000},
+    "paper": {"runs": {z: tuple(m for m in PLACES_MODELS if m != "gcm_ahead") for z in (8, 16, 32)},
+              "seeds": (0, 1, 2), "total_steps": 10_000_000},
 }
 
 
