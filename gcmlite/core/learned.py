@@ -137,7 +137,9 @@ class LearnedPrior(Prior):
         """l[b, t, i] of Eq. (11) for allowed edges, -inf elsewhere: (B, T, M)."""
         x = self.features(v)
         pair = self.first_query(x[:, -v.num_new:])[:, :, None] + self.first_key(x)[:, None]  # (B, T, M, H)
-        logit = self.rest(pair).squeeze(-1)  # (B, T, M)
+        norm, _, out = self.rest  # phi after its first layer: LayerNorm, ReLU, Linear
+        # the ReLU in place on LayerNorm's output, which LayerNorm's backward does not read
+        logit = out(norm(pair).relu_()).squeeze(-1)  # (B, T, M)
         return logit.masked_fill(~v.candidates(), float("-inf"))
 
     def noise(self, v: Vertices, dtype=torch.float32) -> Tensor:
