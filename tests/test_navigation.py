@@ -587,3 +587,11 @@ def test_the_ahead_prior_links_the_place_a_forward_step_would_reach():
     assert agent.obs_norm.keep[heading].all()
     plain = make_agent(PPOConfig(memory="gcm", gcm_prior="spatial"), env)
     assert not plain.obs_norm.keep[heading].any()
+
+
+@pytest.mark.parametrize("step", [0.0, -0.25, float("nan"), float("inf")])
+def test_the_ahead_prior_refuses_a_step_that_is_not_a_positive_distance(step):
+    from gcmlite.rl import PPOConfig, make_agent
+    env = env_at([1.5, 1.0], 0.3, observation="latent")
+    with pytest.raises(ValueError, match="ahead_step must be a finite distance > 0"):
+        make_agent(PPOConfig(memory="gcm", gcm_prior="ahead", ahead_step=step), env)

@@ -58,6 +58,8 @@ class LookAhead:
     of the ahead prior: (B, M, F) -> (B, M, 2)."""
 
     def __init__(self, position: slice, heading: slice, step: float):
+        if not (math.isfinite(step) and step > 0):
+            raise ValueError(f"ahead_step must be a finite distance > 0; got {step!r}")
         self.position, self.heading, self.step = position, heading, float(step)
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
