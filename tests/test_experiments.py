@@ -132,17 +132,23 @@ def test_places_harness_probes_differ_from_places_only_where_they_say():
     assert sweeps.PLACES_REACTIVE == floor
 
 
-def test_concentration_harness_probes_differ_from_the_sweep_only_in_the_return():
+def test_concentration_harness_probes_differ_from_the_sweep_only_in_their_variant():
     from gcmlite.experiments import sweeps
 
     sweep = {(ex.label(c), c.env_kwargs["num_cards"], c.seed): c for c in ex.concentration_runs("book")}
     runs = ex.concentration_harness_runs("book")
-    assert len(runs) == 4 * 3 and {c.extra["subdir"] for c in runs} == {"horizon_n8"}
+    assert len(runs) == 3 * 4 * 3 and {c.extra["subdir"] for c in runs} == {"horizon_n8", "budget_2m_n8",
+                                                                           "budget_2m_n10"}
     for c in runs:
         twin = sweep[(ex.label(c), c.env_kwargs["num_cards"], c.seed)]
-        fields = sweeps.CONCENTRATION_HARNESS_VARIANTS["horizon"]
-        assert (c.gamma, c.gae_lambda) == (0.99, 1.0) == (ex.PAPER_PPO["concentration"]["gamma"],
-                                                           ex.PAPER_PPO["concentration"]["gae_lambda"])
+        variant = c.extra["subdir"].rsplit("_n", 1)[0]
+        fields = sweeps.CONCENTRATION_HARNESS_VARIANTS[variant]
+        if variant == "horizon":
+            assert (c.gamma, c.gae_lambda) == (0.99, 1.0) == (ex.PAPER_PPO["concentration"]["gamma"],
+                                                               ex.PAPER_PPO["concentration"]["gae_lambda"])
+        else:  # twice the sweep's budget
+            assert c.total_steps == 2 * twin.total_steps == 2_000_000
+        assert {k: getattr(c, k) for k in fields} == fields
         same = {k: v for k, v in vars(twin).items() if k not in fields and k != "extra"}
         assert {k: getattr(c, k) for k in same} == same
 

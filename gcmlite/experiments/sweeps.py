@@ -221,15 +221,20 @@ def concentration_runs(scale_name: str | None = None, base: PPOConfig | None = N
 
 #: Does the harness decide the concentration results? The book's PPO settings were chosen on
 #: CartPole; "horizon" trains with the paper's return for this game instead (gamma 0.99, GAE
-#: lambda 1, its Appendix D), everything else as in the concentration sweep; one folder per
-#: variant and number of cards (data/concentration_harness/<variant>_n<n>).
-CONCENTRATION_HARNESS_VARIANTS = {"horizon": {"gamma": 0.99, "gae_lambda": 1.0}}
+#: lambda 1, its Appendix D), everything else as in the concentration sweep. Are the curves
+#: that still rise at 1M steps cut short by the budget? "budget_2m" trains twice as long (the
+#: step size still anneals to zero at the end), everything else as in the sweep. One folder
+#: per variant and number of cards (data/concentration_harness/<variant>_n<n>); each scale
+#: names the numbers of cards each variant is run at.
+CONCENTRATION_HARNESS_VARIANTS = {"horizon": {"gamma": 0.99, "gae_lambda": 1.0},
+                                  "budget_2m": {"total_steps": 2_000_000}}
 CONCENTRATION_HARNESS = {
-    "quick": {"variants": ("horizon",), "cards": (8,), "models": ("gcm_identity_mean",), "seeds": (0,),
+    "quick": {"variants": {"horizon": (8,)}, "models": ("gcm_identity_mean",), "seeds": (0,),
               "total_steps": 20_000},
-    "book": {"variants": ("horizon",), "cards": (8,), "models": ("gcm_identity_mean", "lstm", "gcm_identity", "mlp"),
-             "seeds": (0, 1, 2), "total_steps": 1_000_000},
-    "paper": {"variants": ("horizon",), "cards": (8, 10, 12), "models": tuple(CONCENTRATION_MODELS),
+    "book": {"variants": {"horizon": (8,), "budget_2m": (8, 10)},
+             "models": ("gcm_identity_mean", "lstm", "gcm_identity", "mlp"), "seeds": (0, 1, 2),
+             "total_steps": 1_000_000},
+    "paper": {"variants": {"horizon": (8, 10, 12)}, "models": tuple(CONCENTRATION_MODELS),
               "seeds": (0, 1, 2), "total_steps": 10_000_000},
 }
 
@@ -239,10 +244,11 @@ def concentration_harness_runs(scale_name: str | None = None, base: PPOConfig | 
     name = scale_name or scale()
     s = CONCENTRATION_HARNESS[name]
     base = base or base_config("concentration", name, env_id=CONCENTRATION_ID)
-    return [replace(base, **CONCENTRATION_MODELS[m], **CONCENTRATION_HARNESS_VARIANTS[v], seed=seed,
-                    total_steps=s["total_steps"], progress=False, env_kwargs={"num_cards": n},
+    return [replace(base, **CONCENTRATION_MODELS[m], **{"total_steps": s["total_steps"],
+                                                        **CONCENTRATION_HARNESS_VARIANTS[v]},
+                    seed=seed, progress=False, env_kwargs={"num_cards": n},
                     extra={"experiment": "concentration_harness", "scale": name, "label": m, "subdir": f"{v}_n{n}"})
-            for v in s["variants"] for n in s["cards"] for m in s["models"] for seed in s["seeds"]]
+            for v, cards in s["variants"].items() for n in cards for m in s["models"] for seed in s["seeds"]]
 
 
 #: Navigation: the paper's prior ablation (GCM with each prior, and the FlatLocal and FlatGlobal

@@ -15,6 +15,11 @@ from ..memories import DNC, GRU, LSTM, MLP, GTrXL
 from .config import MEMORY_MODELS, PRIORS, PPOConfig, config_of
 
 
+def prior_names(config: PPOConfig) -> tuple[str, ...]:
+    """The priors ``config.gcm_prior`` names, joined by "+": "temporal+identity" -> both."""
+    return tuple(config.gcm_prior.split("+"))
+
+
 def make_prior(config: PPOConfig, layout: dict[str, slice] | None = None, obs_size: int | None = None):
     """The union of the priors named in ``config.gcm_prior``; ``layout`` names the parts of the
     observation (the environment's ``layout``), which the identity and spatial priors read;
@@ -26,7 +31,7 @@ def make_prior(config: PPOConfig, layout: dict[str, slice] | None = None, obs_si
         return layout[name]
 
     priors = []
-    for name in config.gcm_prior.split("+"):
+    for name in prior_names(config):
         if name == "empty":
             priors.append(EmptyPrior())
         elif name == "dense":
@@ -196,7 +201,7 @@ def make_agent(config: PPOConfig, env) -> "Agent":
     if config.obs_norm:
         keep = torch.zeros(size, dtype=torch.bool)
         # the priors read these parts as the world gives them; the ahead prior reads the heading too
-        ahead = config.memory == "gcm" and "ahead" in config.gcm_prior.split("+")
+        ahead = config.memory == "gcm" and "ahead" in prior_names(config)
         raw = RAW_PARTS + (("heading",) if ahead else ())
         for name in raw:
             if layout and name in layout:
