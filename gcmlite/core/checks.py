@@ -1,6 +1,8 @@
 """Input checks shared by every memory model: bad input gets an error that names it."""
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor
 
@@ -36,5 +38,6 @@ def check_segment(name: str, x: Tensor, input_size: int, start: Tensor | None, d
 def _all_finite(x: Tensor) -> bool:
     """Whether every element of x is finite. A NaN or an infinity anywhere makes the sum NaN
     or infinite, so a finite sum settles it in one pass; only a sum that overflowed from
-    finite elements needs the element-wise test."""
-    return bool(torch.isfinite(x.sum())) or bool(torch.isfinite(x).all())
+    finite elements needs the element-wise test. The sum is tested as a Python float: on a
+    0-dim tensor, torch.isfinite costs several times the sum itself."""
+    return math.isfinite(x.sum().item()) or bool(torch.isfinite(x).all())
