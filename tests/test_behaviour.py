@@ -98,3 +98,55 @@ def test_agents_whose_weights_are_unchanged_keep_their_counts(tmp_path, monkeypa
     run(1)  # new weights under the same name: counted again
     again = behaviour.places_behaviour(tmp_path, episodes=1, folders=("runs",), known=first["agents"])
     assert len(counted) == 1 and again["agents"]["runs/mlp_seed0"]["weights"] != entry["weights"]
+
+
+def test_concentration_games_forget_nothing_without_memory_and_something_with():
+    from gcmlite.experiments.behaviour import game_returns
+    from gcmlite.worlds.concentration import CONCENTRATION, Concentration
+
+    table = Concentration(8)
+    for memory, same in (("mlp", True), ("lstm", False)):
+        torch.manual_seed(0)
+        agent = make_agent(PPOConfig(memory=memory, env_id=CONCENTRATION, env_kwargs={"num_cards": 8}), table)
+        with torch.no_grad():  # a strong recurrent weight, so the LSTM's memory matters
+            for name, p in agent.memory.named_parameters():
+                if "weight_hh" in name:
+                    p.mul_(20)
+            agent.policy.weight.mul_(30)  # and a policy that follows the belief
+        kept = game_returns(agent, table, forget=False, games=20)
+        lost = game_returns(agent, table, forget=True, games=20)
+        assert (kept == lost) == same, (memory, kept, lost)
+        assert kept == game_returns(agent, table, forget=False, games=20)  # seeded per game
+
+
+def test_concentration_agents_are_counted_by_folder_and_kept_while_unchanged(tmp_path, monkeypatch):
+    from gcmlite.experiments import behaviour
+    from gcmlite.rl import train
+    from gcmlite.worlds.concentration import CONCENTRATION
+
+    for seed in (0, 1):
+        train(PPOConfig(memory="gcm", gcm_prior="temporal+identity", env_id=CONCENTRATION,
+                        env_kwargs={"num_cards": 8}, seed=seed, total_steps=32, num_envs=2, num_steps=16,
+                        update_epochs=1, progress=False),
+              out=tmp_path / "n8" / f"gcm_identity_seed{seed}.json")
+    one = behaviour.concentration_behaviour(tmp_path, games=3, folders=("n8",))
+    assert set(one["agents"]) == {"n8/gcm_identity_seed0", "n8/gcm_identity_seed1"}
+    for entry in one["agents"].values():
+        assert set(entry) == {"memory", "forget", "weights"}
+        assert 0 <= entry["memory"]["return"] <= 1 and 0 <= entry["forget"]["return"] <= 1
+    assert behaviour.concentration_behaviour(tmp_path, games=3, folders=("n8",), workers=2) == one
+    counted = []
+    real = behaviour._game_counts
+    monkeypatch.setattr(behaviour, "_game_counts", lambda *a: counted.append(a) or real(*a))
+    assert behaviour.concentration_behaviour(tmp_path, games=3, folders=("n8",), known=one["agents"]) == one
+    assert counted == []  # nothing played again
+
+
+def test_the_command_refuses_an_unknown_world(capsys):
+    import pytest
+
+    from gcmlite.experiments import behaviour
+
+    with pytest.raises(SystemExit):
+        behaviour.main(["chess"])
+    assert "invalid choice: 'chess'" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""What the places agents do with their steps.
+"""What the trained agents do with their steps, and what their memory is worth to them.
 
 A return in the places world is 0.01 for every step that reaches new ground, less
 ``REVISIT_COST`` for every forward step that reaches nothing new (onto ground already paid for,
@@ -10,8 +10,14 @@ its memory emptied before every step (``forget``), which shows what the memory i
 
     python -m gcmlite.experiments.behaviour --workers 2   # writes data/behaviour/places.json
 
-Counting is slow (about a minute and a half of CPU per agent), so agents whose weights have not
-changed since the last count keep their counts; ``--rerun`` counts every agent again.
+The concentration agents are played the same two ways, on the same games, and only their
+return is kept: what an agent loses when its memory is emptied is what its memory earned.
+
+    python -m gcmlite.experiments.behaviour concentration   # data/behaviour/concentration.json
+
+Counting is slow (about a minute and a half of CPU per places agent, ten seconds or so per
+concentration agent), so agents whose weights have not changed since the last count keep their
+counts; ``--rerun`` counts every agent again.
 """
 from __future__ import annotations
 
@@ -27,7 +33,7 @@ from .floors import SEED
 from .sweeps import PLACES_REACTIVE, PLACES_WORLD
 
 __all__ = ["COUNTS", "tally", "count_steps", "agent_behaviour", "places_behaviour", "weights_digest", "FOLDERS",
-           "EPISODES"]
+           "EPISODES", "game_returns", "concentration_behaviour", "CONCENTRATION_FOLDERS", "GAMES"]
 
 COUNTS = ("return", "new", "wasted", "bumps", "turns")
 #: Episodes per agent and per way of playing: the floors' own episodes (env seeds SEED, SEED + 1,
@@ -37,6 +43,13 @@ EPISODES = EPISODES_FLOORS["navigation"]
 #: The folders of places agents that are played: the book-scale runs at |z| = 32 and the harness
 #: that learns the floor (Chapter 9), at 500k and 2M steps, and at 2M with PPOConfig.reward_aux.
 FOLDERS = ("places/z32", "places_harness/batch", "places_harness/batch_2m", "places_harness/batch_2m_aux")
+#: The concentration agents that are played: today's book-scale runs at every number of cards
+#: (Chapter 8), and those of its budget probe.
+CONCENTRATION_FOLDERS = ("concentration/n8", "concentration/n10", "concentration/n12",
+                         "concentration_harness/budget_2m_n8", "concentration_harness/budget_2m_n10")
+#: Games per concentration agent and per way of playing (game g seeds the table and the agent
+#: with SEED + g). The mean return over 100 games has a standard error of about 0.03.
+GAMES = 100
 
 
 def tally(actions, rewards, collided) -> dict[str, float]:
@@ -110,6 +123,30 @@ def weights_digest(path) -> str:
     return hashlib.sha256(Path(path).with_suffix(".pt").read_bytes()).hexdigest()
 
 
+def _count_agents(data: Path, folders, task, args: tuple, workers: int, known: dict | None) -> dict:
+    """``task(path, *args)`` for every run in ``folders`` under ``data`` whose counts ``known`` does not
+    hold for its current weights, in ``workers`` processes; each entry records the digest of
+    the weights it was counted from (``weights``)."""
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1; got {workers}")
+    paths = {f"{folder}/{path.stem}": str(path) for folder in folders
+             for path in sorted((data / folder).glob("*.json"))}
+    digests = {key: weights_digest(path) for key, path in paths.items()}
+    known = known or {}
+    kept = {key: known[key] for key in paths if known.get(key, {}).get("weights") == digests[key]}
+    todo = {key: path for key, path in paths.items() if key not in kept}
+    if workers == 1:
+        counted = {key: task(path, *args) for key, path in todo.items()}
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            done = {key: pool.submit(task, path, *args) for key, path in todo.items()}
+            counted = {key: f.result() for key, f in done.items()}
+    return {key: kept[key] if key in kept else {**counted[key], "weights": digests[key]} for key in paths}
+
+
 def places_behaviour(data=None, episodes: int = EPISODES, folders=FOLDERS, workers: int = 1,
                      known: dict | None = None) -> dict:
     """The floor's reactive player and every agent found in ``folders`` under ``data`` (default
@@ -123,60 +160,88 @@ def places_behaviour(data=None, episodes: int = EPISODES, folders=FOLDERS, worke
     from ..rl.imitation import WARM_PLAYERS
     from ..worlds.navigation import NavigationEnv
 
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1; got {workers}")
     torch.set_num_threads(1)
     data = Path(DATA if data is None else data)
+    agents = _count_agents(data, folders, _agent_counts, (episodes,), workers, known)
     env = NavigationEnv(**PLACES_WORLD)
     player = {}
 
     def reset(s):  # the reactive player as a warm start records it: it reads the world
         player["p"] = WARM_PLAYERS["reactive"](env, s, **PLACES_REACTIVE)
 
-    paths = {f"{folder}/{path.stem}": str(path) for folder in folders
-             for path in sorted((data / folder).glob("*.json"))}
-    digests = {key: weights_digest(path) for key, path in paths.items()}
-    known = known or {}
-    kept = {key: known[key] for key in paths if known.get(key, {}).get("weights") == digests[key]}
-    todo = {key: path for key, path in paths.items() if key not in kept}
-    if workers == 1:
-        counted = {key: _agent_counts(path, episodes) for key, path in todo.items()}
-    else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            done = {key: pool.submit(_agent_counts, path, episodes) for key, path in todo.items()}
-            counted = {key: f.result() for key, f in done.items()}
-    counted = {key: {**c, "weights": digests[key]} for key, c in counted.items()}
-    agents = {key: kept[key] if key in kept else counted[key] for key in paths}
     players = {"reactive": count_steps(env, lambda obs: player["p"].act(obs), reset, episodes)}
     return {"players": players, "agents": agents}
 
 
+def game_returns(agent, env, forget: bool = False, games: int = GAMES, seed: int = SEED) -> float:
+    """A trained agent's mean return over ``games`` games of ``env``, game g played by
+    :func:`gcmlite.rl.play_episode` with seed ``seed + g`` (the table's deal, the sampling and
+    GCM's noise); ``forget``: its memory emptied before every step."""
+    from ..rl import play_episode
+
+    return float(np.mean([np.sum(play_episode(agent, env, seed=seed + g, forget=forget)["rewards"])
+                          for g in range(games)]))
+
+
+def _game_counts(path: str, games: int) -> dict:
+    """One saved concentration agent's mean return with and without its memory (a worker's task)."""
+    import torch
+
+    from ..rl import load_agent
+    from ..worlds.concentration import Concentration
+
+    torch.set_num_threads(1)
+    agent, result = load_agent(path)
+    table = Concentration(**result["config"]["env_kwargs"])
+    return {way: {"return": game_returns(agent, table, forget, games)}
+            for way, forget in (("memory", False), ("forget", True))}
+
+
+def concentration_behaviour(data=None, games: int = GAMES, folders=CONCENTRATION_FOLDERS, workers: int = 1,
+                            known: dict | None = None) -> dict:
+    """Every concentration agent found in ``folders`` under ``data`` (default data/), its mean
+    return on the same games with its memory and with it emptied before every step; ``workers``
+    and ``known`` as for :func:`places_behaviour`."""
+    data = Path(DATA if data is None else data)
+    return {"agents": _count_agents(data, folders, _game_counts, (games,), workers, known)}
+
+
+#: What the command counts in each world: the counting function, the name and default of its
+#: number of episodes, and what a count holds.
+WORLDS = {"places": (places_behaviour, "episodes", EPISODES,
+                     "per episode: return; new = steps paid; wasted = forward steps not paid; bumps; turns"),
+          "concentration": (concentration_behaviour, "games", GAMES, "per game: return")}
+
+
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description="Count what the places agents do with their steps.")
-    parser.add_argument("--episodes", type=int, default=EPISODES, help="episodes per agent and way of playing")
-    parser.add_argument("--out", default=str(DATA / "behaviour" / "places.json"))
+    parser = argparse.ArgumentParser(description="Count what the trained agents do with their steps, with their "
+                                                 "memory and with it emptied before every step.")
+    parser.add_argument("world", nargs="?", default="places", choices=list(WORLDS),
+                        help="whose agents: the places world's (default) or the concentration game's")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help=f"episodes (games) per agent and way of playing (default: places {EPISODES}, "
+                             f"concentration {GAMES})")
+    parser.add_argument("--out", default=None, help="the results file (default: data/behaviour/<world>.json)")
     parser.add_argument("--workers", type=int, default=1, help="processes counting agents side by side")
     parser.add_argument("--rerun", action="store_true",
                         help="count every agent again (else the counts in --out of agents whose weights are "
                              "unchanged are kept)")
     args = parser.parse_args(argv)
+    count, per_agent, default, counts = WORLDS[args.world]
+    episodes = default if args.episodes is None else args.episodes
     revision = git_revision()
-    out = Path(args.out)
+    out = Path(args.out or DATA / "behaviour" / f"{args.world}.json")
     known = None
     if out.exists() and not args.rerun:
         before = json.loads(out.read_text())
-        if (before.get("episodes"), before.get("seed")) == (args.episodes, SEED):
+        if (before.get("episodes"), before.get("seed")) == (episodes, SEED):
             known = before["agents"]
-    result = {"world": "places", "episodes": args.episodes, "seed": SEED, "git": revision, "cpu": cpu_name(),
-              "counts": "per episode: return; new = steps paid; wasted = forward steps not paid; bumps; turns; "
-                        "each agent's weights: the SHA-256 of the weights counted",
-              **places_behaviour(episodes=args.episodes, workers=args.workers, known=known)}
+    result = {"world": args.world, "episodes": episodes, "seed": SEED, "git": revision, "cpu": cpu_name(),
+              "counts": counts + "; each agent's weights: the SHA-256 of the weights counted",
+              **count(**{per_agent: episodes}, workers=args.workers, known=known)}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1) + "\n")
-    print(f"wrote {out}: the reactive player and {len(result['agents'])} agents")
+    print(f"wrote {out}: {len(result['agents'])} agents")
 
 
 if __name__ == "__main__":
