@@ -128,3 +128,25 @@ def test_concentration_claims_read_each_number_of_cards_against_its_own_floor(tm
     assert result["sizes"]["12"]["models"]["gcm_identity"]["gap"] == pytest.approx((0.91 - 0.3) / 0.7)
     legacy = claims.concentration_claims(tmp_path, folder="concentration_legacy")  # no runs there: all open
     assert {k["verdict"] for k in legacy["claims"]} == {"open"} and "first harness" in legacy["title"]
+
+
+def test_concentration_causes_say_what_each_model_keeps_with_its_memory_emptied(tmp_path):
+    from gcmlite.experiments import CONCENTRATION
+
+    (tmp_path / "floors").mkdir(parents=True)
+    (tmp_path / "floors" / "concentration.json").write_text(json.dumps(
+        {f"n{n}": {"players": {"memoryless": {"mean": 0.2}, "perfect": {"mean": 1.0}}} for n in (8, 10, 12)}))
+    for m in CONCENTRATION["book"]["models"]:
+        for s in (0, 1, 2):
+            fake_run(tmp_path / "concentration" / "n8", m, s, [0.5 + 0.01 * s] * 12)
+    assert "emptied" not in claims.concentration_claims(tmp_path)["claims"][0]["cause"]  # not played yet
+    played = {"concentration/n8/gcm_identity_seed0": (0.8, 0.2), "concentration/n8/gcm_temporal_seed0": (0.5, 0.25),
+              "concentration/n8/lstm_seed0": (0.5, 0.4), "concentration/n8/lstm_seed1": (0.0, 0.0),  # collapsed
+              "concentration/n8/mlp_seed0": (0.25, 0.25),
+              "concentration_legacy/n8/gtrxl_seed0": (0.5, 0.1)}  # another folder's agent
+    (tmp_path / "behaviour").mkdir()
+    (tmp_path / "behaviour" / "concentration.json").write_text(json.dumps({"agents": {
+        k: {"memory": {"return": a}, "forget": {"return": b}} for k, (a, b) in played.items()}}))
+    cause = claims.concentration_claims(tmp_path)["claims"][0]["cause"]
+    assert cause.endswith("; with their memory emptied before every step, GCMs keep 25% to 50% of their return, "
+                          "LSTMs 80% to 80%"), cause

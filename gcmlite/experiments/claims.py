@@ -253,11 +253,35 @@ def concentration_claims(data: str | Path = DATA, folder: str = "concentration")
     legacy = folder.endswith("legacy")
     saturation = ("; with sum aggregation the identity prior's growing neighbourhoods saturate the first layer "
                   "(Chapter 8)") if legacy else ""  # measured on the first harness's agents
-    _causes(claims, f"at {book['total_steps'] // 1000}k steps {found}{saturation}")
+    _causes(claims, f"at {book['total_steps'] // 1000}k steps {found}{saturation}{_emptied(data, folder)}")
     harness = "the first harness" if legacy else "today's harness"
     return {"experiment": "concentration", "title": f"Experiment 2: the concentration game ({harness})",
             "chapter": "08_concentration", "folder": folder,
             "sizes": {str(n): t for n, t in table.items()}, "claims": claims}
+
+
+MODEL_NAMES = {"mlp": "MLP", "lstm": "LSTM", "gru": "GRU", "gtrxl": "GTrXL", "dnc": "DNC", "gcml": "GCML"}
+
+
+def _emptied(data, folder: str) -> str:
+    """What the agents of ``folder`` keep of their return with their memory emptied before every
+    step (data/behaviour/concentration.json, Chapter 8), as a clause; "" if they were not played."""
+    path = Path(data) / "behaviour" / "concentration.json"
+    if not path.exists():
+        return ""
+    kept = {}
+    for key, v in json.loads(path.read_text())["agents"].items():
+        where, run = key.rsplit("/", 1)
+        if where.rsplit("/", 1)[0] == folder and v["memory"]["return"] > 0:
+            model = run.split("_seed")[0]
+            group = "GCM" if model.startswith("gcm_") else MODEL_NAMES.get(model, model)
+            kept.setdefault(group, []).append(v["forget"]["return"] / v["memory"]["return"])
+    parts = [(g, f"{min(k):.0%} to {max(k):.0%}") for g, k in sorted(kept.items()) if g != "MLP"]
+    if not parts:
+        return ""
+    (first, share), rest = parts[0], parts[1:]
+    return (f"; with their memory emptied before every step, {first}s keep {share} of their return"
+            + "".join(f", {g}s {share}" for g, share in rest))
 
 
 CLAIMS = {"cartpole": cartpole_claims, "concentration": concentration_claims, "navigation": navigation_claims,
