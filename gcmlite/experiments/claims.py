@@ -260,9 +260,6 @@ def concentration_claims(data: str | Path = DATA, folder: str = "concentration")
             "sizes": {str(n): t for n, t in table.items()}, "claims": claims}
 
 
-MODEL_NAMES = {"mlp": "MLP", "lstm": "LSTM", "gru": "GRU", "gtrxl": "GTrXL", "dnc": "DNC", "gcml": "GCML"}
-
-
 def _emptied(data, folder: str) -> str:
     """What the agents of ``folder`` keep of their return with their memory emptied before every
     step (data/behaviour/concentration.json, Chapter 8), as a clause; "" if they were not played."""
@@ -274,7 +271,7 @@ def _emptied(data, folder: str) -> str:
         where, run = key.rsplit("/", 1)
         if where.rsplit("/", 1)[0] == folder and v["memory"]["return"] > 0:
             model = run.split("_seed")[0]
-            group = "GCM" if model.startswith("gcm_") else MODEL_NAMES.get(model, model)
+            group = "GCM" if model.startswith("gcm_") else NAMES.get(model, model)
             kept.setdefault(group, []).append(v["forget"]["return"] / v["memory"]["return"])
     parts = [(g, f"{min(k):.0%} to {max(k):.0%}") for g, k in sorted(kept.items()) if g != "MLP"]
     if not parts:
