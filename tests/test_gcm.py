@@ -244,3 +244,35 @@ def test_gradcheck_through_gcm_parameters():
         return torch.func.functional_call(gcm, p, (x, None, start))[0]
 
     assert torch.autograd.gradcheck(g_fn, (w.detach().clone().requires_grad_(),), eps=1e-6, atol=1e-5)
+
+
+@pytest.mark.parametrize("aggregation", ["sum", "mean", "max"])
+@pytest.mark.parametrize("form", ["auto", "dense", "sparse"])
+@pytest.mark.parametrize("stored", [False, True])
+def test_no_start_flags_is_every_flag_false(prior_name, aggregation, form, stored):
+    """gcm(x, state) with start=None is gcm(x, state, all False): the same beliefs, gradients and
+    state, from an empty memory (state=None, the whole-episode pass) and from a stored one whose
+    rows hold episodes of different lengths (so some of its slots are empty)."""
+    gcm = make(prior_name, form, aggregation)
+    x, start = episode_batch()
+    state = None
+    if stored:
+        with torch.no_grad():
+            _, state = gcm(x, gcm.initial_state(3), start)
+    results = []
+    for flags in (None, torch.zeros(3, x.shape[1], dtype=torch.bool)):
+        torch.manual_seed(5)  # state=None: the learned prior's noise seeds are drawn afresh
+        gcm.zero_grad()
+        y, out = gcm(x * 0.7, state, flags)
+        (y * torch.linspace(-1, 2, y.numel()).view_as(y)).sum().backward()
+        grads = [p.grad.clone() for p in gcm.parameters() if p.grad is not None]
+        results.append((y.detach(), grads, out))
+    (y1, g1, s1), (y2, g2, s2) = results
+    torch.testing.assert_close(y1, y2, atol=1e-6, rtol=1e-6)
+    assert len(g1) == len(g2)
+    for a, b in zip(g1, g2):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-6)
+    for name in ("length", "seed", "episode"):
+        assert torch.equal(getattr(s1, name), getattr(s2, name)), name
+    for a, b in zip(s1.z, s2.z):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-6)

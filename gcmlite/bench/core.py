@@ -126,9 +126,9 @@ def _parts(gcm: GCM, x: torch.Tensor, dy: torch.Tensor) -> dict:
 
 
 def _vertices(gcm: GCM, x: torch.Tensor):
+    """The vertices of ``gcm(x)``: whole episodes from an empty memory, as the timed call."""
     from ..core.graph import build_vertices
-    start = torch.zeros(x.shape[:2], dtype=torch.bool)
-    return build_vertices(gcm.initial_state(x.shape[0]), x, start, obs=x)[0]
+    return build_vertices(gcm.initial_state(x.shape[0]), x, None, obs=x)[0]
 
 
 def _plain_tanh(x):  # not torch.tanh itself, so GraphConv takes its unfused path

@@ -168,22 +168,27 @@ class GCM(nn.Module):
         q_col = M - T + e.query
         return Edges(e.batch, v.time[e.batch, q_col], v.time[e.batch, e.key], None, v.episode[e.batch, q_col])
 
-    def _next_state(self, state: GraphState, cache: list[Tensor], v: Vertices, begun: Tensor,
+    def _next_state(self, state: GraphState, cache: list[Tensor], v: Vertices, begun: Tensor | None,
                     room: tuple[Room, int] | None) -> GraphState:
         length = v.new_time[:, -1] + 1  # (B,): each row keeps only its latest episode
-        keep = int(length.max())
+        # From an empty memory with no start inside the segment, every row holds one episode
+        # of T steps: the length is known without reading it back from the tensor.
+        keep = v.num_new if v.no_starts and v.num_columns == v.num_new else int(length.max())
         if self.max_vertices is not None and keep > self.max_vertices:
             raise ValueError(f"an episode reached {keep} vertices, more than max_vertices="
                              f"{self.max_vertices}; raise the bound or end episodes sooner")
         z = tuple(c[:, c.shape[1] - keep:] for c in cache)
-        out = GraphState(z, length, state.seed, state.episode + begun)
+        out = GraphState(z, length, state.seed, state.episode if begun is None else state.episode + begun)
         if room is not None:  # the columns are written: commit them, and step on from here
             room[0].end = room[1] + v.num_new
             out._room = (room[0], room[0].end)
         return out
 
-    def _check(self, x: Tensor, state: GraphState | None, start: Tensor | None) -> tuple[GraphState, Tensor]:
-        start = check_segment("GCM", x, self.input_size, start, self.graph_layers[0].root.weight.dtype)
+    def _check(self, x: Tensor, state: GraphState | None, start: Tensor | None) -> tuple[GraphState, Tensor | None]:
+        """The state to step from and the start flags, checked; start stays None when not
+        given (no episode begins inside the segment), which spares the work of reading flags."""
+        flags = check_segment("GCM", x, self.input_size, start, self.graph_layers[0].root.weight.dtype)
+        start = None if start is None else flags
         B = x.shape[0]
         if state is None:  # every row begins a new episode, in an empty memory
             return self.initial_state(B, x.device, x.dtype), start

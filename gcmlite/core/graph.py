@@ -207,12 +207,19 @@ class Shifts:
     #: True when ``valid`` is causal by construction (the built-in priors: valid only where the
     #: look-back stays in the episode), so GCM need not check it at every step.
     checked: bool = False
+    #: True when every look-back that lands on a column of the call is a neighbour (one
+    #: episode, from an empty memory, with no start inside it): valid[b, t, j] is exactly
+    #: t >= offsets[j], and a sum needs no weights at all.
+    full: bool = False
     _weights: dict = field(default_factory=dict, repr=False, compare=False)
 
-    def weights(self, aggregation: str, dtype) -> Tensor:
+    def weights(self, aggregation: str, dtype) -> Tensor | None:
         """The weight (B, T, C) of each look-back in a sum or mean: 0 where it is not a
-        neighbour, 1 (sum) or 1 / degree (mean) where it is. Made once per call of the memory,
-        however many graph layers read it."""
+        neighbour, 1 (sum) or 1 / degree (mean) where it is; None for a sum over ``full``
+        look-backs (every weight is 1). Made once per call of the memory, however many graph
+        layers read it."""
+        if self.full and aggregation == "sum":
+            return None
         key = (aggregation, dtype)
         if key not in self._weights:
             w = self.valid.to(dtype)
@@ -235,6 +242,9 @@ class Vertices:
             join columns with different labels.
         num_new: T; the last T columns are the new vertices whose neighbourhoods are formed.
         row_seed, row_episode: (B,) the state's noise seed and episode count of each row.
+        no_starts: True when no episode begins inside the new segment (the call had no
+            ``start``): then every new vertex continues its row's stored episode, and the
+            steps within it are known without reading a flag.
 
     ``time`` and ``episode`` cover all M columns, so :func:`build_vertices` computes them only
     when a prior first reads them; ``new_time``, all the temporal prior needs, costs O(B T)
@@ -246,13 +256,20 @@ class Vertices:
         self.obs, self.num_new, self.row_seed, self.row_episode = obs, num_new, row_seed, row_episode
         self._time, self._episode = time, episode
         self._new_time = None
-        self._layout = None  # (stored length (B,), starts (B, T)) to lay out time and episode from
+        self._layout = None  # (stored length (B,), starts (B, T) or None) to lay out time and episode from
         self._candidates: dict[bool, Tensor] = {}  # see candidates()
+
+    @property
+    def no_starts(self) -> bool:
+        return self._layout is not None and self._layout[1] is None
 
     @property
     def time(self) -> Tensor:
         if self._time is None:
-            self._time, self._episode = _layout(self.num_columns - self.num_new, *self._layout)
+            length, start = self._layout
+            if start is None:
+                start = torch.zeros(length.shape[0], self.num_new, dtype=torch.bool, device=length.device)
+            self._time, self._episode = _layout(self.num_columns - self.num_new, length, start)
         return self._time
 
     @property
@@ -271,11 +288,13 @@ class Vertices:
                 length, start = self._layout
                 T = self.num_new
                 if T == 1:  # an acting step: 0 at an episode's start, else the steps stored
-                    self._new_time = torch.where(start, 0, length[:, None])
+                    self._new_time = length[:, None] if start is None else torch.where(start, 0, length[:, None])
                     return self._new_time
-                steps = torch.arange(T, device=start.device)
-                begun = torch.cummax(torch.where(start, steps, -1), dim=1).values  # (B, T): last start so far
-                self._new_time = torch.where(begun >= 0, steps - begun, length[:, None] + steps)
+                steps = torch.arange(T, device=length.device)
+                if start is None:  # the stored episode goes on: its length, then one more per step
+                    self._new_time = length[:, None] + steps
+                else:  # steps since the last start; before any, the stored length is its -start
+                    self._new_time = steps - torch.cummax(torch.where(start, steps, -length[:, None]), dim=1).values
         return self._new_time
 
     @property
@@ -315,14 +334,20 @@ class Vertices:
         return same & valid & before[None]
 
 
-def build_vertices(state: GraphState, x: Tensor, start: Tensor, obs: Tensor | None = None) -> tuple[Vertices, Tensor]:
+def build_vertices(state: GraphState, x: Tensor, start: Tensor | None, obs: Tensor | None = None) -> tuple[Vertices, Tensor | None]:
     """Lay the new segment ``x`` (B, T, F) after the stored vertices of ``state``.
 
-    ``start`` (B, T) bool marks steps that begin a new episode; ``obs`` is the stored and new
-    observations (B, N + T, F) if the caller already has them (otherwise they are
-    concatenated here). Returns the Vertices view and the (B,) number of episodes begun
-    within the segment.
+    ``start`` (B, T) bool marks steps that begin a new episode (None: none does); ``obs`` is
+    the stored and new observations (B, N + T, F) if the caller already has them (otherwise
+    they are concatenated here). Returns the Vertices view and the (B,) number of episodes
+    begun within the segment (None when ``start`` is None: no episode begins).
     """
+    if obs is None:
+        obs = torch.cat([state.z[0], x], dim=1)  # (B, M, F)
+    v = Vertices(obs, None, None, x.shape[1], state.seed, state.episode)
+    if start is None:
+        v._layout = (state.length, None)
+        return v, None
     # A start on an empty row begins the episode the row was already waiting for: it does not
     # count as another one, so gcm(x) and gcm(x, gcm.initial_state(B)) number episodes alike.
     if start.shape[1] == 1:  # an acting step: one operation instead of a copy and a write
@@ -330,9 +355,6 @@ def build_vertices(state: GraphState, x: Tensor, start: Tensor, obs: Tensor | No
     else:
         start = start.clone()
         start[:, 0] &= state.length > 0
-    if obs is None:
-        obs = torch.cat([state.z[0], x], dim=1)  # (B, M, F)
-    v = Vertices(obs, None, None, x.shape[1], state.seed, state.episode)
     v._layout = (state.length, start)
     return v, start.sum(dim=1)
 

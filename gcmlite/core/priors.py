@@ -27,10 +27,8 @@ from torch import Tensor, nn
 
 from .graph import Edges, Shifts, Vertices
 
-__all__ = [
-    "Prior", "EmptyPrior", "DensePrior", "TemporalPrior", "SpatialPrior", "LatentPrior",
-    "IdentityPrior", "VertexPrior", "UnionPrior", "dense_to_edges", "edges_to_dense",
-]
+__all__ = ["Prior", "EmptyPrior", "DensePrior", "TemporalPrior", "SpatialPrior", "LatentPrior",
+           "IdentityPrior", "VertexPrior", "UnionPrior", "dense_to_edges", "edges_to_dense"]
 
 Selector = int | slice | Sequence[int] | Callable[[Tensor], Tensor]
 
@@ -182,6 +180,9 @@ class TemporalPrior(Prior):
         return Edges(b, q, key)
 
     def shifts(self, v: Vertices) -> Shifts:
+        if v.no_starts and v.num_columns == v.num_new:  # one episode per row, from its first step:
+            valid = torch.arange(v.num_new, device=v.obs.device)[:, None] >= self._offsets  # c from step c on
+            return Shifts(self.offsets, valid.expand(v.obs.shape[0], -1, -1), checked=True, full=True)
         return Shifts(self.offsets, v.new_time[:, :, None] >= self._offsets, checked=True)  # (B, T, C)
 
     def dense(self, v: Vertices) -> Tensor:
