@@ -44,7 +44,7 @@ def main(argv=None) -> dict:
         "gcm_vs_lstm": gcm_vs_lstm(repeats),
         "gcm_vs_lstm_long": gcm_vs_lstm(max(3, repeats // 5), T=1000),
         "acting": acting(3 if args.quick else 15, lengths=(16, 4096) if args.quick else (16, 4096, 100_000)),
-        "compile": compile_check(),
+        "compile": compile_check(repeats=3 if args.quick else 15),
         "dense_vs_sparse": dense_vs_sparse(repeats, tuple(args.lengths)),
         "config": {"hidden": HIDDEN, "features": FEATURES, "repeats": repeats, "threads": args.threads,
                    "torch": torch.__version__, "python": platform.python_version(),
@@ -90,8 +90,13 @@ def report(result: dict) -> None:
     print(f"   operators per step: {a['ops_per_step']}; elements written per step: {a['written_per_step']}")
     print(f"   state bytes: {a['state_bytes']}")
     k = result["compile"]
-    print(f"4. torch.compile(gcm, fullgraph=True): {k['fullgraph']}")
-    print(f"   torch._dynamo.explain: {k['graphs']} graphs, {k['graph_breaks']} breaks")
+    print(f"4. torch.compile(gcm, fullgraph=True), whole episodes from an empty memory: {k['fullgraph']}")
+    if "compiled_over_eager" in k:
+        t = k["seconds"]
+        print(f"   fwd+bwd B=32, T=200: compiled {t['compiled'] * 1e3:.2f} ms, eager {t['eager'] * 1e3:.2f} ms;"
+              f"  compiled / eager = {k['compiled_over_eager']:.2f}")
+    print(f"   with an episode start inside the segment, torch._dynamo.explain: {k['graphs']} graphs, "
+          f"{k['graph_breaks']} breaks")
     for b in k["breaks"]:
         print(f"     {b['where']}: {b['reason']}")
     print("5. GCM forward over one episode, temporal {t-1, t-2}, in each neighbourhood form")

@@ -240,31 +240,45 @@ def acting(repeats: int, batch: int = 8, lengths=(16, 4096, 100_000), steps: int
     return out
 
 
-def compile_check(T: int = 200, B: int = 32) -> dict:
-    """Whether ``torch.compile(gcm, fullgraph=True)`` accepts GCM's forward, and if not, where
-    it breaks: the graphs and graph breaks ``torch._dynamo.explain`` finds, with the reason
-    and line of each break."""
+def compile_check(T: int = 200, B: int = 32, repeats: int = 15) -> dict:
+    """Whether ``torch.compile(gcm, fullgraph=True)`` accepts GCM's forward over whole episodes
+    from an empty memory (``gcm(x)``), and if so its forward and backward against the eager
+    call's (medians of interleaved repeats); and where ``torch._dynamo.explain`` finds graph
+    breaks in a call with episode starts inside the segment (as PPO replays), with the
+    reason and line of each."""
     import torch._dynamo
 
     torch.manual_seed(0)
     gcm = GCM(FEATURES, HIDDEN, TemporalPrior((1, 2)))
-    x = torch.randn(B, T, FEATURES)
+    x, dy = torch.randn(B, T, FEATURES), torch.randn(B, T, HIDDEN)
     torch._dynamo.reset()
+    out = {}
     try:
-        torch.compile(gcm, fullgraph=True)(x)
-        fullgraph = "accepted"
+        compiled = torch.compile(gcm, fullgraph=True)
+        compiled(x)
+        out["fullgraph"] = "accepted"
+
+        def fwd_bwd(model):
+            def fn():
+                y, _ = model(x)
+                y.backward(dy)
+            return fn
+
+        times = median_times({"eager": fwd_bwd(gcm), "compiled": fwd_bwd(compiled)}, repeats)
+        out.update(seconds=times, compiled_over_eager=times["compiled"] / times["eager"])
     except Exception as e:  # noqa: BLE001 - the reason is the result
-        fullgraph = f"{type(e).__name__}: {str(e).splitlines()[0][:200]}"
+        out["fullgraph"] = f"{type(e).__name__}: {str(e).splitlines()[0][:200]}"
     torch._dynamo.reset()
-    explained = torch._dynamo.explain(gcm)(x)
+    start = torch.zeros(B, T, dtype=torch.bool)
+    start[:, T // 4] = True  # an episode begins a quarter of the way in
+    explained = torch._dynamo.explain(gcm)(x, None, start)
     breaks = []
     for r in explained.break_reasons:
         frame = r.user_stack[-1] if r.user_stack else None
         where = f"{Path(frame.filename).name}:{frame.lineno} {frame.line.strip() if frame.line else ''}" if frame else "?"
         breaks.append({"reason": r.reason.splitlines()[0][:160], "where": where})
     torch._dynamo.reset()
-    return {"fullgraph": fullgraph, "graphs": explained.graph_count, "graph_breaks": explained.graph_break_count,
-            "breaks": breaks}
+    return {**out, "graphs": explained.graph_count, "graph_breaks": explained.graph_break_count, "breaks": breaks}
 
 
 def dense_vs_sparse(repeats: int, lengths=(50, 200, 1000, 5000)) -> dict:

@@ -8,6 +8,8 @@ from torch import Tensor
 
 __all__ = ["check_segment"]
 
+_NON_FINITE = "{} got a non-finite observation (NaN or inf)"
+
 
 def check_segment(name: str, x: Tensor, input_size: int, start: Tensor | None, dtype: torch.dtype | None = None) -> Tensor:
     """Check a call ``memory(x, state, start)``'s x (B, T, F) and start (B, T) bool; return
@@ -25,8 +27,10 @@ def check_segment(name: str, x: Tensor, input_size: int, start: Tensor | None, d
         raise ValueError(f"{name} was built for {input_size} features; x has {F} (shape {tuple(x.shape)})")
     if T < 1:
         raise ValueError(f"{name} needs at least one step (T >= 1)")
-    if not _all_finite(x):
-        raise ValueError(f"{name} got a non-finite observation (NaN or inf)")
+    if torch.compiler.is_compiling():  # a compiled graph cannot read a tensor back: it asserts
+        torch._assert_async(torch.isfinite(x.sum()) | torch.isfinite(x).all(), _NON_FINITE.format(name))
+    elif not _all_finite(x):
+        raise ValueError(_NON_FINITE.format(name))
     if start is None:
         return torch.zeros(B, T, dtype=torch.bool, device=x.device)
     if not isinstance(start, Tensor) or start.shape != (B, T) or start.dtype != torch.bool:
