@@ -3,6 +3,7 @@ import pytest
 import torch
 
 import gcmlite as g
+from conftest import all_priors
 from gcmlite.core.graph import build_vertices
 from gcmlite.core.priors import edges_to_dense
 
@@ -136,6 +137,33 @@ def test_gcm_refuses_a_prior_that_links_to_the_future():
 
     with pytest.raises(ValueError, match="not in the new vertex's past"):
         g.GCM(3, 4, TooFarBack(2))(torch.randn(1, 4, 3))
+
+    class FarSighted(g.SpatialPrior):  # a subclass of a prior GCM trusts is checked again
+        def dense(self, v):
+            return torch.ones(v.obs.shape[0], v.num_new, v.num_columns, dtype=torch.bool)
+
+    with pytest.raises(ValueError, match="not in the new vertex's past"):
+        g.GCM(3, 4, FarSighted(1.0, [0, 1]))(torch.randn(1, 4, 3))
+    with pytest.raises(ValueError, match="not in the new vertex's past"):  # and so is a union with it
+        g.GCM(3, 4, g.TemporalPrior(1) | Future())(torch.randn(1, 4, 3))
+
+
+def test_gcm_trusts_only_its_own_priors_to_be_causal(monkeypatch):
+    """The built-in priors' edges are causal by construction (masked by the candidates, or
+    look-backs within the episode), so GCM does not check them again; anything else it checks."""
+    import gcmlite.core.gcm as gcm_module
+
+    checked = []
+    monkeypatch.setattr(gcm_module, "check_causal", lambda n, v, name: checked.append(name))
+    x = torch.randn(2, 5, 4)
+    for name, prior in all_priors(4).items():
+        checked.clear()
+        g.GCM(4, 3, prior)(x)
+        trusted = name not in ("learned", "learned_obs", "vertex", "union")  # the union holds a learned prior
+        assert (not checked) == trusted, name
+    checked.clear()
+    g.GCM(4, 3, g.TemporalPrior(1) | g.SpatialPrior(0.5, [0, 1]))(x)
+    assert not checked
 
 
 def test_prior_options_are_checked():

@@ -25,7 +25,8 @@ from torch import Tensor, nn
 from .checks import check_segment
 from .graph import Edges, GraphState, Room, Shifts, Vertices, build_vertices
 from .layers import GraphConv, check_aggregation
-from .priors import Prior, TemporalPrior, dense_to_edges
+from .priors import (DensePrior, EmptyPrior, IdentityPrior, LatentPrior, Prior, SpatialPrior, TemporalPrior,
+                     UnionPrior, dense_to_edges)
 
 __all__ = ["GCM", "SPARSE_FROM"]
 
@@ -144,7 +145,8 @@ class GCM(nn.Module):
             else:
                 form = "sparse" if self.prior.sparse_native and B * v.num_new * M >= SPARSE_FROM else "dense"
         neighbours = self.prior(v, form)
-        check_causal(neighbours, v, type(self.prior).__name__)
+        if not causal_by_construction(self.prior):
+            check_causal(neighbours, v, type(self.prior).__name__)
         return neighbours
 
     @torch.no_grad()
@@ -209,6 +211,19 @@ class GCM(nn.Module):
     def _layer_inputs(self) -> list[int]:
         """The input size of each graph layer: ``|o|``, then ``|z|``."""
         return [self.input_size] + [self.hidden_size] * (len(self.graph_layers) - 1)
+
+
+#: The priors whose every face is causal by construction: masked by ``Vertices.candidates``, or
+#: look-backs that stay within the episode. Their own classes only: a subclass may override a face.
+CAUSAL_PRIORS = (EmptyPrior, DensePrior, TemporalPrior, SpatialPrior, LatentPrior, IdentityPrior)
+
+
+def causal_by_construction(prior: Prior) -> bool:
+    """Whether GCM may skip :func:`check_causal` for ``prior`` (on a long episode the check
+    reads a (B, T, M) mask, as much work as the prior's own)."""
+    if type(prior) is UnionPrior:
+        return all(causal_by_construction(p) for p in prior.priors)
+    return type(prior) in CAUSAL_PRIORS
 
 
 def check_causal(neighbours: Tensor | Edges | Shifts, v: Vertices, name: str) -> None:

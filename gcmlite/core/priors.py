@@ -240,9 +240,9 @@ class SpatialPrior(Prior):
         # 0.25 m stores positions rounded to float32, and such a step then measures a few
         # roundings (eps * |p|) above or below 0.25. The slack depends on the pair alone.
         big_q, big_p = (x.abs().amax(-1) if x.shape[-1] else x.new_zeros(x.shape[:-1]) for x in (q, p))  # (B, n)
-        eps = torch.finfo(d.dtype).eps if d.is_floating_point() else 0.0
-        slack = 8 * eps * (self.radius + big_q[:, :, None] + big_p[:, None, :])  # (B, T, M)
-        return (d <= self.radius + slack) & v.candidates()
+        s = 8 * (torch.finfo(d.dtype).eps if d.is_floating_point() else 0.0)
+        # d <= c + s (c + |q| + |p|), with each side's share moved to its side: two passes over (B, T, M)
+        return (d - s * big_p[:, None, :] <= (self.radius + s * (self.radius + big_q))[:, :, None]) & v.candidates()
 
     def extra_repr(self) -> str:
         return f"radius={self.radius}" + ("" if self.query is None else ", query")

@@ -273,7 +273,7 @@ NAVIGATION_MODELS = {
     **{m: {"memory": m} for m in ("mlp", "lstm", "gru", "gtrxl", "dnc")},
 }
 NAVIGATION = {
-    "quick": {"sizes": (16,), "models": ("gcm_spatial", "gcm_empty"), "seeds": (0,), "total_steps": 20_000},
+    "quick": {"sizes": (16,), "models": ("gcm_spatial", "gcm_empty"), "seeds": (0,), "total_steps": 10_000},
     "book": {"sizes": (8, 16, 32), "models": ("gcm_empty", "gcm_dense", "gcm_temporal", "gcm_spatial", "gcm_learned",
                                              "gcm_flatlocal", "gcm_flatglobal", "mlp", "lstm", "gtrxl",
                                              "gcm_spatial_1m"),

@@ -126,8 +126,9 @@ def linear_probe(features: torch.Tensor, labels: torch.Tensor, fit_games: int, s
         head.weight.uniform_(-bound, bound, generator=g)
         head.bias.uniform_(-bound, bound, generator=g)
     optimizer = torch.optim.Adam(head.parameters(), lr=lr)
+    inputs, targets = (x[fit] - mu) / sd, y[fit]  # standardised once: the same numbers at every step
     for _ in range(steps):
-        loss = nn.functional.binary_cross_entropy_with_logits(head((x[fit] - mu) / sd)[:, 0], y[fit])
+        loss = nn.functional.binary_cross_entropy_with_logits(head(inputs)[:, 0], targets)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
