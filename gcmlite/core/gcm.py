@@ -175,7 +175,7 @@ class GCM(nn.Module):
         length = v.new_time[:, -1] + 1  # (B,): each row keeps only its latest episode
         # From an empty memory with no start inside the segment, every row holds one episode
         # of T steps: the length is known without reading it back from the tensor.
-        keep = v.num_new if v.no_starts and v.num_columns == v.num_new else int(length.max())
+        keep = v.num_new if v.whole_episodes else int(length.max())
         if self.max_vertices is not None and keep > self.max_vertices:
             raise ValueError(f"an episode reached {keep} vertices, more than max_vertices="
                              f"{self.max_vertices}; raise the bound or end episodes sooner")
@@ -232,8 +232,6 @@ def check_causal(neighbours: Tensor | Edges | Shifts, v: Vertices, name: str) ->
     if isinstance(neighbours, Shifts):  # a look-back of c is in the episode when t >= c
         if any(c < 1 for c in neighbours.offsets):
             bad = True
-        elif neighbours.checked:
-            return
         else:
             c = torch.tensor(neighbours.offsets, device=v.obs.device)
             bad = (neighbours.valid & (v.new_time[:, :, None] < c)).any()

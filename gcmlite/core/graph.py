@@ -204,9 +204,6 @@ class Shifts:
 
     offsets: tuple[int, ...]
     valid: Tensor  # (B, T, C) bool
-    #: True when ``valid`` is causal by construction (the built-in priors: valid only where the
-    #: look-back stays in the episode), so GCM need not check it at every step.
-    checked: bool = False
     #: True when every look-back that lands on a column of the call is a neighbour (one
     #: episode, from an empty memory, with no start inside it): valid[b, t, j] is exactly
     #: t >= offsets[j], and a sum needs no weights at all.
@@ -242,9 +239,9 @@ class Vertices:
             join columns with different labels.
         num_new: T; the last T columns are the new vertices whose neighbourhoods are formed.
         row_seed, row_episode: (B,) the state's noise seed and episode count of each row.
-        no_starts: True when no episode begins inside the new segment (the call had no
-            ``start``): then every new vertex continues its row's stored episode, and the
-            steps within it are known without reading a flag.
+        whole_episodes: True when every row is one episode from its first step: an empty
+            memory and no ``start`` flags. Then the steps within it, and every look-back,
+            are known without reading a tensor.
 
     ``time`` and ``episode`` cover all M columns, so :func:`build_vertices` computes them only
     when a prior first reads them; ``new_time``, all the temporal prior needs, costs O(B T)
@@ -260,8 +257,8 @@ class Vertices:
         self._candidates: dict[bool, Tensor] = {}  # see candidates()
 
     @property
-    def no_starts(self) -> bool:
-        return self._layout is not None and self._layout[1] is None
+    def whole_episodes(self) -> bool:
+        return self._layout is not None and self._layout[1] is None and self.num_columns == self.num_new
 
     @property
     def time(self) -> Tensor:

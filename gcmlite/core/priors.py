@@ -126,7 +126,7 @@ class EmptyPrior(Prior):
 
     def shifts(self, v: Vertices) -> Shifts:
         """No look-backs at all: the cheapest form, whatever the episode's length."""
-        return Shifts((), torch.zeros(v.obs.shape[0], v.num_new, 0, dtype=torch.bool, device=v.obs.device), checked=True)
+        return Shifts((), torch.zeros(v.obs.shape[0], v.num_new, 0, dtype=torch.bool, device=v.obs.device))
 
 
 class DensePrior(Prior):
@@ -180,10 +180,10 @@ class TemporalPrior(Prior):
         return Edges(b, q, key)
 
     def shifts(self, v: Vertices) -> Shifts:
-        if v.no_starts and v.num_columns == v.num_new:  # one episode per row, from its first step:
+        if v.whole_episodes:  # one episode per row, from its first step:
             valid = torch.arange(v.num_new, device=v.obs.device)[:, None] >= self._offsets  # c from step c on
-            return Shifts(self.offsets, valid.expand(v.obs.shape[0], -1, -1), checked=True, full=True)
-        return Shifts(self.offsets, v.new_time[:, :, None] >= self._offsets, checked=True)  # (B, T, C)
+            return Shifts(self.offsets, valid.expand(v.obs.shape[0], -1, -1), full=True)
+        return Shifts(self.offsets, v.new_time[:, :, None] >= self._offsets)  # (B, T, C)
 
     def dense(self, v: Vertices) -> Tensor:
         T = v.num_new
