@@ -223,3 +223,44 @@ def test_without_autograd_the_neighbourhood_is_the_hard_union_of_the_draws():
     for b, t in allowed.nonzero().tolist():
         assert set(without[b, t].nonzero().flatten().tolist()) == set(picked[b, t].tolist())
     assert (without[~allowed] == 0).all()
+
+
+@pytest.mark.parametrize("obs_size", [None, 3])
+def test_phi_over_the_candidate_pairs_alone_is_phi_over_every_pair(obs_size):
+    """Where few pairs are candidates (episodes that begin inside the segment, short stored
+    episodes), phi is evaluated on the candidate pairs alone: the same logits and gradients as
+    over every (new, earlier) pair, and -inf where no edge is allowed."""
+    torch.manual_seed(0)
+    B, M, T = 3, 30, 12
+    time = torch.arange(M).expand(B, M).clone()
+    episode = torch.zeros(B, M, dtype=torch.long)
+    episode[0, 20:], time[0, 20:] = 1, torch.arange(10)  # row 0: an episode begins inside the segment
+    episode[1, :10], time[1, :10] = -1, -1  # row 1: empty slots before its episode
+    episode[2, 25:], time[2, 25:] = 1, torch.arange(5)
+    # in float64, so that the two ways' different orders of summation do not show
+    obs = torch.randn(B, M, 3, dtype=torch.float64, requires_grad=True)
+    v = g.core.graph.Vertices(obs, time, episode, T, torch.arange(B), torch.zeros(B, dtype=torch.long))
+    prior = g.LearnedPrior(8, k=2, obs_size=obs_size).double()
+    density = v.candidates().float().mean().item()
+    assert 0 < density < 0.5  # the sparse case, by the prior's own default
+    results = []
+    for below in (0.0, 1.0):  # every pair; the candidates alone
+        prior.gather_below = below
+        logit = prior.logits(v)
+        prior.zero_grad()
+        obs.grad = None
+        logit.masked_fill(~v.candidates(), 0).mul(torch.linspace(-1, 1, M, dtype=torch.float64)).sum().backward()
+        grad = None if obs.grad is None else obs.grad.clone()
+        results.append((logit.detach(), grad, [p.grad.clone() for p in prior.parameters()]))
+    (a, ga, pa), (b, gb, pb) = results
+    assert torch.equal(torch.isinf(a), ~v.candidates()) and torch.equal(torch.isinf(b), ~v.candidates())
+    finite = v.candidates()
+    torch.testing.assert_close(a[finite], b[finite], rtol=0, atol=1e-12)
+    if obs_size:  # phi reads the observations: their gradients agree too
+        torch.testing.assert_close(ga, gb, rtol=0, atol=1e-12)
+        assert ga.abs().sum() > 0
+    else:
+        assert ga is None and gb is None
+    for x, y in zip(pa, pb):
+        torch.testing.assert_close(x, y, rtol=0, atol=1e-12)
+    assert all(x.abs().sum() > 0 for x in pa)

@@ -133,14 +133,31 @@ class LearnedPrior(Prior):
             self._tables[dtype, time.device] = table
         return table[time.clamp(min=0)]
 
+    #: Below this share of candidate pairs, phi is evaluated on the candidate pairs alone
+    #: rather than on every (new, earlier) pair and then masked. In PPO's replays on CartPole
+    #: about a quarter of the pairs are candidates (episodes begin inside segments, stored
+    #: episodes are short), and picking them out costs about as much again per pair as phi's
+    #: broadcast: the two ways cost the same near two thirds. Both give the same logits.
+    gather_below = 0.5
+
     def logits(self, v: Vertices) -> Tensor:
         """l[b, t, i] of Eq. (11) for allowed edges, -inf elsewhere: (B, T, M)."""
         x = self.features(v)
-        pair = self.first_query(x[:, -v.num_new:])[:, :, None] + self.first_key(x)[:, None]  # (B, T, M, H)
+        query, key = self.first_query(x[:, -v.num_new:]), self.first_key(x)  # (B, T, H), (B, M, H)
+        allowed = v.candidates()
         norm, _, out = self.rest  # phi after its first layer: LayerNorm, ReLU, Linear
-        # the ReLU in place on LayerNorm's output, which LayerNorm's backward does not read
-        logit = out(norm(pair).relu_()).squeeze(-1)  # (B, T, M)
-        return logit.masked_fill(~v.candidates(), float("-inf"))
+        # (the ReLUs run in place on LayerNorm's output, which LayerNorm's backward does not read)
+        count = int(allowed.sum())
+        if count >= self.gather_below * allowed.numel():  # every pair, then masked
+            pair = query[:, :, None] + key[:, None]  # (B, T, M, H)
+            logit = out(norm(pair).relu_()).squeeze(-1)  # (B, T, M)
+            return logit.masked_fill(~allowed, float("-inf"))
+        # the candidate pairs alone, in the row-major order masked_scatter fills them back
+        B, T, M = allowed.shape
+        b, t, i = allowed.nonzero(as_tuple=True)  # (P,) each
+        pair = query.reshape(B * T, -1).index_select(0, b * T + t) + key.reshape(B * M, -1).index_select(0, b * M + i)
+        values = out(norm(pair).relu_()).squeeze(-1)  # (P,)
+        return torch.full_like(allowed, float("-inf"), dtype=values.dtype).masked_scatter(allowed, values)
 
     def noise(self, v: Vertices, dtype=torch.float32) -> Tensor:
         """The Gumbel noise g of Eq. (12) for the new vertices of ``v``: (B, T, M, K).
