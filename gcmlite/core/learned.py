@@ -64,15 +64,23 @@ def straight_through_topk(logits: Tensor, noise: Tensor, temperature: float = 1.
     Returns weights (B, T, M): exactly 0/1 in value, with the gradient of the relaxed union.
     Rows with no allowed edge get all-zero weights.
     """
-    perturbed = logits[..., None] + noise  # (B, T, M, K)
+    # the draws laid out (B, T, K, M), so that each draw's argmax and softmax run along
+    # contiguous memory
+    perturbed = logits[:, :, None] + noise.transpose(2, 3)  # (B, T, K, M)
     allowed = torch.isfinite(logits).any(dim=-1, keepdim=True)  # (B, T, 1)
     safe = torch.where(allowed[..., None], perturbed, torch.zeros_like(perturbed))  # no softmax of all -inf
     # 1 at every vertex some draw's argmax picked: (B, T, M)
-    hard_union = torch.zeros_like(logits).scatter_(2, safe.argmax(dim=2), 1.0)
+    hard_union = torch.zeros_like(logits).scatter_(2, safe.argmax(dim=-1), 1.0)
     if not (torch.is_grad_enabled() and logits.requires_grad):  # no gradient to shape: the value alone
         return hard_union * allowed
-    soft = torch.softmax(safe / temperature, dim=2)  # (B, T, M, K)
-    soft_union = 1 - torch.prod(1 - soft, dim=-1)  # (B, T, M)
+    soft = torch.softmax(safe / temperature, dim=-1)  # (B, T, K, M)
+    # 1 - prod_k (1 - soft_k), the product as K - 1 multiplies: torch.prod's backward (cumulative
+    # products both ways, for the zeros) costs more than the product at K = 5
+    missed = 1 - soft
+    none_drawn = missed[:, :, 0]
+    for k in range(1, missed.shape[2]):
+        none_drawn = none_drawn * missed[:, :, k]
+    soft_union = 1 - none_drawn  # (B, T, M)
     weights = hard_union + (soft_union - soft_union.detach())  # value: hard_union exactly
     return weights * allowed
 
