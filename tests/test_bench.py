@@ -31,6 +31,7 @@ def test_the_learned_prior_is_timed_alone_on_the_vertices_of_the_update(tmp_path
     saved = json.loads(out.read_text())
     assert set(saved["seconds"]) == {"gcml update", "learned prior alone", "gcm update"}
     assert result["prior_share_of_gcml"] == result["seconds"]["learned prior alone"] / result["seconds"]["gcml update"]
+    assert 0 < saved["candidate_share_in_ppo"] < 0.5  # the prior's sparse case (LearnedPrior.gather_below)
 
 
 # -- counting work: deterministic, so these are asserted exactly --------------------------------

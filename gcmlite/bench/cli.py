@@ -165,7 +165,7 @@ def _main_update(args) -> dict:
 
 
 def _main_learned(args) -> dict:
-    result = learned_update_parts(3 if args.quick else 15)
+    result = learned_update_parts(3 if args.quick else 15, share_iterations=5 if args.quick else 20)
     result["config"] = _provenance(args)
     t = result["seconds"]
     print(f"5. one PPO update ({result['epochs']} gradient steps, {result['num_envs']} rows, a segment of "
@@ -174,4 +174,6 @@ def _main_learned(args) -> dict:
         print(f"   {name:<20} {sec * 1e3:9.1f} ms")
     print(f"   the learned prior alone: {result['prior_share_of_gcml']:.2f} of GCML's update; GCML / GCM = "
           f"{result['gcml_over_gcm']:.2f}, and {result['gcml_without_prior_over_gcm']:.2f} without the prior's part")
+    print(f"   here every pair is a candidate; in PPO's replays on CartPole "
+          f"{result['candidate_share_in_ppo']:.2f} are, and the prior scores those alone")
     return _write(result, args.out)

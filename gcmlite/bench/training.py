@@ -8,7 +8,7 @@ import gymnasium
 import torch
 
 from ..experiments.sweeps import HARNESS_VARIANTS
-from ..rl import Carry, PPOConfig, collect, make_agent, make_envs, train
+from ..rl import Carry, PPOConfig, collect, make_agent, make_envs, replay_rows, train
 from .core import HIDDEN
 from .measure import median_times
 
@@ -78,12 +78,14 @@ def update_cost(repeats: int, models=("gcm", "lstm"), segment: int = 32, episode
 
 
 def learned_update_parts(repeats: int, segment: int = 32, stored: int = 168, num_envs: int = 8,
-                         epochs: int = 20) -> dict:
+                         epochs: int = 20, share_iterations: int = 20) -> dict:
     """Where GCML's update goes. One update as :func:`update_cost` times it (a ``segment``
     replayed from a state holding ``stored`` steps of the episode) for GCM with the learned
     prior and with the temporal prior, and, on the same vertices, the learned prior's own part
     alone: phi over every (new vertex, earlier vertex) pair and the straight-through top-K,
-    forward and backward, ``epochs`` times. Rounds interleave the three."""
+    forward and backward, ``epochs`` times. Rounds interleave the three. Then the share of
+    candidate pairs in PPO's own replays (:func:`candidate_share`, ``share_iterations``
+    rollouts), where the prior scores only those."""
     from ..core.graph import build_vertices
     env = gymnasium.make("gcmlite/StatelessCartPole-v0")
     fns, x = {}, torch.randn(num_envs, segment, 2)
@@ -108,7 +110,35 @@ def learned_update_parts(repeats: int, segment: int = 32, stored: int = 168, num
     return {"seconds": times, "segment": segment, "stored": stored, "num_envs": num_envs, "epochs": epochs,
             "prior_share_of_gcml": times["learned prior alone"] / times["gcml update"],
             "gcml_over_gcm": times["gcml update"] / times["gcm update"],
-            "gcml_without_prior_over_gcm": (times["gcml update"] - times["learned prior alone"]) / times["gcm update"]}
+            "gcml_without_prior_over_gcm": (times["gcml update"] - times["learned prior alone"]) / times["gcm update"],
+            # in this update every pair is a candidate; in PPO's replays few are (candidate_share)
+            "candidate_share_in_ppo": candidate_share(share_iterations)}
+
+
+def candidate_share(iterations: int = 20) -> float:
+    """The share of the (new vertex, earlier vertex) pairs of PPO's replays that are candidates
+    (earlier steps of the same episode), the pairs the learned prior scores: ``iterations``
+    rollouts of 8 environments x 32 steps of stateless CartPole by an untrained GCML agent, as
+    at the start of :func:`ppo_throughput`'s runs, each replayed in the minibatches an update
+    forms (rows in a random order, as many per minibatch as :func:`gcmlite.rl.train` puts)."""
+    from ..core.graph import build_vertices
+    config = PPOConfig(memory="gcml", hidden_size=HIDDEN, progress=False)
+    vec = make_envs(config)
+    torch.manual_seed(0)
+    agent = make_agent(config, vec.envs[0])
+    carry, sampler = Carry.begin(agent, vec, 0), torch.Generator().manual_seed(0)
+    per_batch = config.num_envs // config.num_minibatches
+    candidates = pairs = 0
+    with torch.no_grad():
+        for _ in range(iterations):
+            b, carry, _ = collect(agent, vec, carry, config.num_steps, sampler, config.reward_scale, config.gamma)
+            x, start, state, _ = replay_rows(agent.memory, b, config.replay)
+            order = torch.randperm(config.num_envs, generator=sampler)
+            for first in range(0, config.num_envs, per_batch):
+                idx = order[first:first + per_batch]
+                allowed = build_vertices(state[idx], x[idx], start[idx])[0].candidates()
+                candidates, pairs = candidates + int(allowed.sum()), pairs + allowed.numel()
+    return candidates / pairs
 
 
 def ppo_parts(repeats: int, models=("mlp", "lstm", "gcm", "gcml"), segment: int = 32, stored: int = 168,
