@@ -115,6 +115,16 @@ def learned_update_parts(repeats: int, segment: int = 32, stored: int = 168, num
             "candidate_share_in_ppo": candidate_share(share_iterations)}
 
 
+def _rollout_start(memory: str):
+    """What a timed rollout starts from: the book's PPOConfig for ``memory`` at |z| = HIDDEN, its
+    environments, a fresh agent (torch seed 0), the carry of a first step and an action sampler."""
+    config = PPOConfig(memory=memory, hidden_size=HIDDEN, progress=False)
+    vec = make_envs(config)
+    torch.manual_seed(0)
+    agent = make_agent(config, vec.envs[0])
+    return config, vec, agent, Carry.begin(agent, vec, 0), torch.Generator().manual_seed(0)
+
+
 def candidate_share(iterations: int = 20) -> float:
     """The share of the (new vertex, earlier vertex) pairs of PPO's replays that are candidates
     (earlier steps of the same episode), the pairs the learned prior scores: ``iterations``
@@ -122,11 +132,7 @@ def candidate_share(iterations: int = 20) -> float:
     at the start of :func:`ppo_throughput`'s runs, each replayed in the minibatches an update
     forms (rows in a random order, as many per minibatch as :func:`gcmlite.rl.train` puts)."""
     from ..core.graph import build_vertices
-    config = PPOConfig(memory="gcml", hidden_size=HIDDEN, progress=False)
-    vec = make_envs(config)
-    torch.manual_seed(0)
-    agent = make_agent(config, vec.envs[0])
-    carry, sampler = Carry.begin(agent, vec, 0), torch.Generator().manual_seed(0)
+    config, vec, agent, carry, sampler = _rollout_start("gcml")
     per_batch = config.num_envs // config.num_minibatches
     candidates = pairs = 0
     with torch.no_grad():
@@ -150,12 +156,8 @@ def ppo_parts(repeats: int, models=("mlp", "lstm", "gcm", "gcml"), segment: int 
     Rounds interleave every part of every model."""
     fns = {}
     for m in models:
-        config = PPOConfig(memory=m, hidden_size=HIDDEN, progress=False)
-        vec = make_envs(config)
-        torch.manual_seed(0)
-        agent = make_agent(config, vec.envs[0])
-        carry = [Carry.begin(agent, vec, 0)]
-        sampler = torch.Generator().manual_seed(0)
+        config, vec, agent, first, sampler = _rollout_start(m)
+        carry = [first]
 
         def rollout(agent=agent, vec=vec, carry=carry, sampler=sampler, config=config):
             _, carry[0], _ = collect(agent, vec, carry[0], config.num_steps, sampler, config.reward_scale, config.gamma)
