@@ -143,9 +143,10 @@ class LearnedPrior(Prior):
 
     #: Below this share of candidate pairs, phi is evaluated on the candidate pairs alone
     #: rather than on every (new, earlier) pair and then masked. In PPO's replays on CartPole
-    #: about a quarter of the pairs are candidates (episodes begin inside segments, stored
-    #: episodes are short), and picking them out costs about as much again per pair as phi's
-    #: broadcast: the two ways cost the same near two thirds. Both give the same logits.
+    #: about a fifth of the pairs are candidates (episodes begin inside segments, stored
+    #: episodes are short; ``python -m gcmlite.bench --learned`` counts them), and picking them
+    #: out costs about as much again per pair as phi's broadcast: the two ways cost the same
+    #: near two thirds. Both give the same logits.
     gather_below = 0.5
 
     def logits(self, v: Vertices) -> Tensor:
