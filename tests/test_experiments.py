@@ -106,30 +106,53 @@ def test_places_runs_train_in_the_places_world_where_they_decide_a_claim():
     assert len(paths) == len(runs)  # one file per run
 
 
-def test_places_harness_probes_differ_from_places_only_where_they_say():
+def test_places_harness_probes_differ_from_the_defaults_only_where_they_say():
     import json
 
     from gcmlite.experiments import sweeps
 
-    from dataclasses import replace
-
-    places = {(ex.label(c), c.seed): c for c in ex.places_runs("book") if c.hidden_size == 32}
-    # the ahead prior is not in the places sweep: its twin is the spatial GCM looking ahead
-    for seed in (0, 1, 2):
-        places["gcm_ahead", seed] = replace(places["gcm_spatial", seed], gcm_prior="ahead",
-                                            spatial_radius=sweeps.AHEAD_RADIUS)
     runs = ex.places_harness_runs("book")
     assert len(runs) == len(sweeps.PLACES_HARNESS_VARIANTS) * 5 * 3
     assert {c.extra["subdir"] for c in runs} == set(sweeps.PLACES_HARNESS_VARIANTS)
+    defaults = {(ex.label(c), c.seed): c for c in runs if c.extra["subdir"] == "defaults"}
+    # the book's PPO defaults, in the places world, at 500k steps
+    base = ex.sweeps.navigation_base("book", env_kwargs=dict(ex.PLACES_WORLD))
+    for (m, seed), c in defaults.items():
+        assert c.total_steps == 500_000 and c.hidden_size == 32
+        assert all(getattr(c, k) == getattr(base, k) for k in ("gamma", "gae_lambda", "num_steps",
+                                                               "update_epochs", "num_minibatches"))
+        assert all(getattr(c, k) == v for k, v in sweeps.PLACES_MODELS[m].items())
     for c in runs:
         fields = sweeps.PLACES_HARNESS_VARIANTS[c.extra["subdir"]]
-        twin = places[(ex.label(c), c.seed)]
+        twin = defaults[(ex.label(c), c.seed)]
         same = {k: v for k, v in vars(twin).items() if k not in fields and k != "extra"}
-        assert {k: getattr(c, k) for k in same} == same  # everything else as in the places sweep
+        assert {k: getattr(c, k) for k in same} == same  # everything else as in the defaults
         assert all(getattr(c, k) == v for k, v in fields.items())
     # the warm start clones the floor's player as the floors file chose it
     floor = json.loads((ex.DATA / "floors" / "navigation.json").read_text())["places"]["reactive"]
     assert sweeps.PLACES_REACTIVE == floor
+
+
+def test_the_places_sweep_is_the_batch_probe_for_2m_steps():
+    """The places sweep's |z| = 32 runs are the harness probe "batch" at 2M steps: the files the
+    probe "batch_2m" wrote are the sweep's, and its taught probe differs from it only in its loss."""
+    from dataclasses import replace
+
+    from gcmlite.experiments import sweeps
+
+    probes = {(c.extra["subdir"], ex.label(c), c.seed): c for c in ex.places_harness_runs("book")}
+    sweep = [c for c in ex.places_runs("book") if c.hidden_size == 32]
+    assert all(c.total_steps == 2_000_000 for c in ex.places_runs("book"))
+    checked = 0
+    for c in sweep:
+        for variant, extra_fields in (("batch", {"total_steps": 2_000_000}),
+                                      ("batch_2m_aux", {"reward_aux": 0.0})):
+            probe = probes.get((variant, ex.label(c), c.seed))
+            if probe is not None:
+                assert replace(probe, **extra_fields, extra=c.extra) == c
+                checked += 1
+    assert checked == 2 * 5 * 3  # every model of the probes, at every seed, in both probes
+    assert sweeps.PLACES_SWEEP == sweeps.PLACES_BATCH
 
 
 def test_concentration_harness_probes_differ_from_the_sweep_only_in_their_variant():

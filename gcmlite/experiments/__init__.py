@@ -32,7 +32,7 @@ from .sweeps import (AHEAD_RADIUS, CARTPOLE, CARTPOLE_HARNESS, CARTPOLE_STABILIT
                      CONCENTRATION_HARNESS, CONCENTRATION_HARNESS_VARIANTS,
                      CONCENTRATION_MODELS, EXPERIMENTS, FULL_CARTPOLE, HARNESS_VARIANTS, NAV_RADIUS, NAVIGATION,
                      NAVIGATION_MODELS, PAPER_PPO, PAPER_VF_COEF, PLACES, PLACES_HARNESS, PLACES_HARNESS_VARIANTS,
-                     PLACES_MODELS, PLACES_WORLD, REPLAY,
+                     PLACES_MODELS, PLACES_SWEEP, PLACES_WORLD, REPLAY,
                      REVISIT_COST, RLLIB_DEFAULTS, SCALES, STABILITY_RUNS,
                      STABILITY_VARIANTS, base_config, cartpole_harness_runs, cartpole_runs, cartpole_stability_runs,
                      cartpole_value_runs, concentration_harness_runs, concentration_runs, label, navigation_runs,
@@ -46,6 +46,7 @@ __all__ = ["scale", "base_config", "PAPER_PPO", "RLLIB_DEFAULTS", "CARTPOLE", "c
            "CONCENTRATION_HARNESS_VARIANTS", "concentration_harness_runs", "NAV_RADIUS", "AHEAD_RADIUS",
            "NAVIGATION", "NAVIGATION_MODELS", "navigation_runs", "PLACES", "PLACES_MODELS", "PLACES_WORLD",
            "REVISIT_COST", "places_runs", "PLACES_HARNESS", "PLACES_HARNESS_VARIANTS", "places_harness_runs",
+           "PLACES_SWEEP",
            "run_all", "run_path", "label", "main",
            "load_runs", "curve", "final_return", "FINAL_ITERATIONS", "confidence_band", "steps_to_reach",
            "stability", "DATA"]

@@ -40,9 +40,10 @@ COUNTS = ("return", "new", "wasted", "bumps", "turns")
 #: ..., every plan in turn). Fewer leave too much noise: a mean return over 20 episodes moves by
 #: about 0.1 from one set of 20 to the next.
 EPISODES = EPISODES_FLOORS["navigation"]
-#: The folders of places agents that are played: the book-scale runs at |z| = 32 and the harness
-#: that learns the floor (Chapter 9), at 500k and 2M steps, and at 2M with PPOConfig.reward_aux.
-FOLDERS = ("places/z32", "places_harness/batch", "places_harness/batch_2m", "places_harness/batch_2m_aux")
+#: The folders of places agents that are played: the book's PPO defaults at 500k steps, the
+#: paper's navigation batch at 500k and at 2M steps (the book-scale sweep, |z| = 32), and the
+#: same at 2M with PPOConfig.reward_aux (Chapter 9).
+FOLDERS = ("places_harness/defaults", "places_harness/batch", "places/z32", "places_harness/batch_2m_aux")
 #: The concentration agents that are played: today's book-scale runs at every number of cards
 #: (Chapter 8), and those of its budget probe.
 CONCENTRATION_FOLDERS = ("concentration/n8", "concentration/n10", "concentration/n12",

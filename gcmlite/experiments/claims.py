@@ -207,8 +207,9 @@ def navigation_claims(data: str | Path = DATA) -> dict:
 
 
 def places_claims(data: str | Path = DATA) -> dict:
-    """Navigation in the places world at book scale (data/places, today's harness), read by the
-    strict test at each size, against the floors of data/floors/navigation.json."""
+    """Navigation in the places world at book scale (data/places: today's harness with the
+    paper's navigation batch and return, sweeps.PLACES_SWEEP), read by the strict test at each
+    size, against the floors of data/floors/navigation.json."""
     book = PLACES["book"]
     players = load_floors("navigation", data)["places"]["players"]
     table, claims = _pairs_table(Path(data) / "places", book["runs"], len(book["seeds"]),
@@ -218,7 +219,13 @@ def places_claims(data: str | Path = DATA) -> dict:
     other = max((g for g in gaps if not g[1].startswith("gcm_")), default=None)
     found = "; ".join(f"the best {kind}, {g[1]} at |z| = {g[2]}, closes {g[0]:.0%} of the memory gap"
                       for kind, g in (("GCM", best), ("other model", other)) if g)
-    _causes(claims, f"at {book['total_steps'] // 1000}k steps {found}")
+    spatial = table.get(32, {}).get("models", {}).get("gcm_spatial")
+    if spatial:
+        found += (f"; the paper's spatial GCM closes {spatial['gap']:.0%}: its prior links what was seen around where "
+                  "the agent stands, while a step asks what lies ahead (Chapter 9's detectors)")
+    steps = book["total_steps"]
+    budget = f"{steps / 1e6:g}M" if steps >= 1_000_000 else f"{steps // 1000}k"
+    _causes(claims, f"at {budget} steps {found}")
     return {"experiment": "places", "title": "Experiment 3 in a world where memory pays: places",
             "chapter": "09_navigation", "floor": players["memoryless"]["mean"], "ceiling": players["perfect"]["mean"],
             "sizes": {str(z): t for z, t in table.items()}, "claims": claims}

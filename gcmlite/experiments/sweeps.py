@@ -314,32 +314,15 @@ PLACES_MODELS = {**NAVIGATION_MODELS,
                  "gcm_learned": {"memory": "gcm", "gcm_prior": "learned", "learned_obs": True},  # phi reads o_i, o_t
                  "gcm_learned_time": {"memory": "gcm", "gcm_prior": "learned"},  # the paper's Eq. (10)
                  # not the paper's: the spatial prior around the place a forward step would reach,
-                 # which is what deciding to step asks (Chapter 9); a probe of the harness sweep
+                 # which is what deciding to step asks (Chapter 9)
                  "gcm_ahead": {"memory": "gcm", "gcm_prior": "ahead", "spatial_radius": AHEAD_RADIUS}}
 PLACES_CORE = ("gcm_spatial", "gcm_temporal", "gcm_learned", "mlp", "lstm")
-PLACES = {
-    "quick": {"runs": {16: ("gcm_spatial", "gcm_empty")}, "seeds": (0,), "total_steps": 100_000},
-    "book": {"runs": {32: tuple(m for m in PLACES_MODELS if m not in ("gru", "dnc", "gcm_ahead")), 16: PLACES_CORE,
-                      8: PLACES_CORE}, "seeds": (0, 1, 2), "total_steps": 500_000},
-    "paper": {"runs": {z: tuple(m for m in PLACES_MODELS if m != "gcm_ahead") for z in (8, 16, 32)},
-              "seeds": (0, 1, 2), "total_steps": 10_000_000},
-}
-
-
-def places_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
-    """The PPO configurations of navigation in the "places" world (one folder per |z|)."""
-    name = scale_name or scale()
-    s = PLACES[name]
-    base = base or navigation_base(name, env_kwargs=dict(PLACES_WORLD))
-    return [replace(base, **PLACES_MODELS[m], hidden_size=z, seed=seed, total_steps=s["total_steps"],
-                    progress=False, extra={"experiment": "places", "scale": name, "label": m, "subdir": f"z{z}"})
-            for z, models in s["runs"].items() for m in models for seed in s["seeds"]]
-
-
-#: Does the harness decide the places results? Trained from scratch with the defaults, no model
-#: reaches the memoryless floor (Chapter 9), though the agents' observations hold what the floor's
-#: player reads (data/floors/sight.json). Variants of the harness, each naming the PPOConfig fields
-#: it sets; one folder per variant (data/places_harness/<variant>), |z| = 32:
+#: The places world's harness probes, at |z| = 32 (Chapter 9): what holds the agents at the floor?
+#: Trained with the book's defaults (chosen on CartPole), no model reaches the memoryless floor,
+#: though the agents' observations hold what the floor's player reads (data/floors/sight.json).
+#: Each variant names the PPOConfig fields it sets over those defaults; one folder per variant
+#: (data/places_harness/<variant>):
+#: - "defaults": nothing set, the book's PPO at 500k steps;
 #: - "horizon": the paper's return for this experiment (gamma 0.99, GAE lambda 1: its navigation
 #:   and concentration configurations), where the defaults were chosen on CartPole (0.98, 0.8);
 #: - "warm": PPO started from a behaviour clone of the floor's own player (PLACES_REACTIVE, as the
@@ -348,22 +331,26 @@ def places_runs(scale_name: str | None = None, base: PPOConfig | None = None) ->
 #: - "batch": horizon's return, and 1,024 steps a batch (8 envs x 128 steps: the paper's
 #:   navigation batch) used in 4 passes of 4 minibatches of 2 envs, where the defaults take 20
 #:   passes over 256 steps (chosen on CartPole, whose episodes are short and rewards dense);
-#: - "batch_2m": "batch" for 2M steps, four times the book's budget (the paper's is 10M);
-#: - "batch_2m_aux": "batch_2m" with the loss of PPOConfig.reward_aux (weight PLACES_REWARD_AUX,
-#:   the value loss's): the belief is asked, at every step, whether the step before paid, was
-#:   free or cost. Not a harness for the comparison but a probe of it: does a memory that is
-#:   taught to recognise places, rather than left to find out from the return, then pay?
+#: - "batch_2m_aux": "batch" for 2M steps (the places sweep's harness) with the loss of
+#:   PPOConfig.reward_aux (weight PLACES_REWARD_AUX, the value loss's): the belief is asked, at
+#:   every step, whether the step before paid, was free or cost. Not a harness for the
+#:   comparison but a probe of it: does a memory that is taught to recognise places, rather than
+#:   left to find out from the return, then pay?
+#: "batch" at 2M steps, four times the book's budget, is the places sweep itself (PLACES_SWEEP).
 PLACES_REACTIVE = {"clear": 1.0, "turn_prob": 0.15}  # data/floors/navigation.json["places"]["reactive"]
 PLACES_WARM = {"player": "reactive", "kwargs": PLACES_REACTIVE, "games": 100, "steps": 1000}
 PLACES_HORIZON = {"gamma": 0.99, "gae_lambda": 1.0}  # the paper's return for navigation
 PLACES_BATCH = {**PLACES_HORIZON, "num_steps": 128, "update_epochs": 4, "num_minibatches": 4}
 PLACES_REWARD_AUX = 0.5  # as much weight as the value loss (PPOConfig.vf_coef)
+#: The places sweep's harness at every scale: the paper's navigation return and batch. Under
+#: it the MLP walks past the reactive player, and the memories have something to rise above.
+PLACES_SWEEP = PLACES_BATCH
 PLACES_HARNESS_VARIANTS = {
+    "defaults": {},
     "horizon": PLACES_HORIZON,
     "warm": {"warm_start": PLACES_WARM},
     "warm_horizon": {**PLACES_HORIZON, "warm_start": PLACES_WARM},
     "batch": PLACES_BATCH,
-    "batch_2m": {**PLACES_BATCH, "total_steps": 2_000_000},
     "batch_2m_aux": {**PLACES_BATCH, "total_steps": 2_000_000, "reward_aux": PLACES_REWARD_AUX},
 }
 PLACES_HARNESS = {
@@ -375,6 +362,28 @@ PLACES_HARNESS = {
               "models": tuple(PLACES_CORE), "seeds": (0, 1, 2),
               "total_steps": 10_000_000},
 }
+#: The places sweep: every model at |z| = 32 (the ahead prior, ours, included), the core models
+#: at 8 and 16, under PLACES_SWEEP; at book scale for 2M steps, where the LSTM's curve is still
+#: rising at 500k (Chapter 9). Its |z| = 32 runs of the MLP, the LSTM, the temporal, spatial and
+#: ahead GCMs were first run as the harness probe "batch_2m" (the same configurations).
+PLACES = {
+    "quick": {"runs": {16: ("gcm_spatial", "gcm_empty")}, "seeds": (0,), "total_steps": 100_000},
+    "book": {"runs": {32: tuple(m for m in PLACES_MODELS if m not in ("gru", "dnc")), 16: PLACES_CORE,
+                      8: PLACES_CORE}, "seeds": (0, 1, 2), "total_steps": 2_000_000},
+    "paper": {"runs": {z: tuple(PLACES_MODELS) for z in (8, 16, 32)},
+              "seeds": (0, 1, 2), "total_steps": 10_000_000},
+}
+
+
+def places_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
+    """The PPO configurations of navigation in the "places" world (one folder per |z|), under
+    the paper's navigation return and batch (PLACES_SWEEP)."""
+    name = scale_name or scale()
+    s = PLACES[name]
+    base = base or navigation_base(name, env_kwargs=dict(PLACES_WORLD), **PLACES_SWEEP)
+    return [replace(base, **PLACES_MODELS[m], hidden_size=z, seed=seed, total_steps=s["total_steps"],
+                    progress=False, extra={"experiment": "places", "scale": name, "label": m, "subdir": f"z{z}"})
+            for z, models in s["runs"].items() for m in models for seed in s["seeds"]]
 
 
 def places_harness_runs(scale_name: str | None = None, base: PPOConfig | None = None) -> list[PPOConfig]:
