@@ -59,6 +59,38 @@ def test_straight_through_is_hard_forward_soft_backward():
     assert torch.isfinite(st_grad).all()
 
 
+@pytest.mark.parametrize("k", [1, 2, 5])
+@pytest.mark.parametrize("temperature", [1.0, 0.5])
+def test_the_written_out_backward_is_autograds_of_the_relaxed_union(k, temperature):
+    """straight_through_topk's backward is written out (one autograd node); it must be the
+    gradient autograd takes of 1 - prod_k(1 - softmax((l + g_k) / tau)), also in rows with a
+    single allowed edge (a softmax of exactly 1), rows with none, and ties of the draws."""
+    torch.manual_seed(1)
+    B, T, M = 3, 5, 7
+    logits = torch.randn(B, T, M, dtype=torch.float64, requires_grad=True)
+    mask = torch.rand(B, T, M) < 0.6
+    mask[0, 0] = False  # no edge
+    mask[0, 1] = False
+    mask[0, 1, 3] = True  # exactly one edge: its softmax is 1, 1 - s is 0
+    mask[1, 2] = True  # every edge
+    noise = gumbel_noise(torch.arange(B)[:, None].expand(B, T), torch.arange(T).expand(B, T),
+                         torch.arange(M).expand(B, M), k, torch.float64)
+    noise[2, 0, :, 0] = 0.0  # draws with ties inside a row
+
+    def relaxed(logits):
+        x = logits.masked_fill(~mask, float("-inf"))[..., None] + noise  # (B, T, M, K)
+        x = torch.where(mask.any(-1, keepdim=True)[..., None], x, torch.zeros_like(x))
+        soft = torch.softmax(x / temperature, dim=2)
+        return (1 - torch.prod(1 - soft, dim=-1)) * mask.any(-1, keepdim=True)
+
+    w = straight_through_topk(logits.masked_fill(~mask, float("-inf")), noise, temperature)
+    for r in (torch.randn(B, T, M, dtype=torch.float64), torch.ones(B, T, M, dtype=torch.float64)):
+        ours = torch.autograd.grad((w * r).sum(), logits, retain_graph=True)[0]
+        theirs = torch.autograd.grad((relaxed(logits) * r).sum(), logits)[0]
+        torch.testing.assert_close(ours, theirs, rtol=1e-12, atol=1e-12)
+    assert (ours[0, :2] == 0).all() and torch.isfinite(ours).all()
+
+
 def episode(T=12, F=3, B=2):
     x = torch.randn(B, T, F)
     start = torch.zeros(B, T, dtype=torch.bool)

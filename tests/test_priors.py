@@ -159,11 +159,40 @@ def test_gcm_trusts_only_its_own_priors_to_be_causal(monkeypatch):
     for name, prior in all_priors(4).items():
         checked.clear()
         g.GCM(4, 3, prior)(x)
-        trusted = name not in ("learned", "learned_obs", "vertex", "union")  # the union holds a learned prior
+        trusted = name != "vertex"  # a user's function
         assert (not checked) == trusted, name
     checked.clear()
     g.GCM(4, 3, g.TemporalPrior(1) | g.SpatialPrior(0.5, [0, 1]))(x)
     assert not checked
+
+
+@pytest.mark.parametrize("name", ["learned", "learned_obs"])
+def test_the_learned_priors_edges_pass_the_causality_check_gcm_skips(name):
+    """GCM trusts the learned prior to be causal: on segments over stored episodes, with
+    episodes that begin inside the segment and empty slots, with and without autograd, both
+    faces keep to each new vertex's past within its episode, as check_causal asks."""
+    from gcmlite.core.gcm import check_causal
+    from gcmlite.core.graph import build_vertices
+
+    torch.manual_seed(3)
+    prior = all_priors(4)[name]
+    gcm = g.GCM(4, 3, prior)
+    x0 = torch.randn(3, 6, 4)
+    start0 = torch.zeros(3, 6, dtype=torch.bool)
+    start0[:, 0] = True
+    start0[1, 4] = True
+    _, state = gcm(x0, gcm.initial_state(3), start0)
+    x = torch.randn(3, 7, 4, requires_grad=True)
+    start = torch.zeros(3, 7, dtype=torch.bool)
+    start[0, 2] = start[2, 0] = start[2, 5] = True
+    for grad in (True, False):
+        with torch.set_grad_enabled(grad):
+            v, _ = build_vertices(state, x, start)
+            for face in ("dense", "sparse"):
+                n = prior(v, face)
+                check_causal(n, v, name)  # raises on an edge outside the past
+                if face == "dense":
+                    assert ((n != 0) & ~v.candidates()).sum() == 0 and (n != 0).any()
 
 
 def test_prior_options_are_checked():

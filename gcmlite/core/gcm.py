@@ -25,6 +25,7 @@ from torch import Tensor, nn
 from .checks import check_segment
 from .graph import Edges, GraphState, Room, Shifts, Vertices, build_vertices
 from .layers import GraphConv, check_aggregation
+from .learned import LearnedPrior
 from .priors import (DensePrior, EmptyPrior, IdentityPrior, LatentPrior, Prior, SpatialPrior, TemporalPrior,
                      UnionPrior, dense_to_edges)
 
@@ -214,8 +215,10 @@ class GCM(nn.Module):
 
 
 #: The priors whose every face is causal by construction: masked by ``Vertices.candidates``, or
-#: look-backs that stay within the episode. Their own classes only: a subclass may override a face.
-CAUSAL_PRIORS = (EmptyPrior, DensePrior, TemporalPrior, SpatialPrior, LatentPrior, IdentityPrior)
+#: look-backs that stay within the episode. (The learned prior's draws are over the candidates
+#: alone: -inf logits elsewhere, and its weights are exactly 0 there in value.) Their own
+#: classes only: a subclass may override a face.
+CAUSAL_PRIORS = (EmptyPrior, DensePrior, TemporalPrior, SpatialPrior, LatentPrior, IdentityPrior, LearnedPrior)
 
 
 def causal_by_construction(prior: Prior) -> bool:

@@ -50,11 +50,12 @@ def gumbel_noise(seed: Tensor, q_time: Tensor, k_time: Tensor, k: int, dtype=tor
     seed (B, T), q_time (B, T), k_time (B, M) int64 -> (B, T, M, K). u is a hash of
     (seed, t, i, k) mapped to the open interval (0, 1), so -log(-log u) is always finite.
     """
-    ks = torch.arange(k, device=seed.device)
+    ks = torch.arange(k, device=seed.device)[:, None]  # (K, 1)
     h = hash32(seed[:, :, None, None] + hash32(q_time[:, :, None, None] * 0x10001 + 7))
-    h = hash32(h + hash32(k_time[:, None, :, None] * 0x3FF + ks + 0x2545F491))  # (B, T, M, K)
+    h = hash32(h + hash32(k_time[:, None, None, :] * 0x3FF + ks + 0x2545F491))  # (B, T, K, M)
     u = ((h >> 8).double() + 0.5) / float(1 << 24)  # 24 bits, exactly in (0, 1)
-    return (-torch.log(-torch.log(u))).to(dtype)
+    # made (B, T, K, M), the layout straight_through_topk reads, and returned as (B, T, M, K)
+    return (-torch.log(-torch.log(u))).to(dtype).transpose(2, 3)
 
 
 def straight_through_topk(logits: Tensor, noise: Tensor, temperature: float = 1.0) -> Tensor:
@@ -65,24 +66,63 @@ def straight_through_topk(logits: Tensor, noise: Tensor, temperature: float = 1.
     Rows with no allowed edge get all-zero weights.
     """
     # the draws laid out (B, T, K, M), so that each draw's argmax and softmax run along
-    # contiguous memory
-    perturbed = logits[:, :, None] + noise.transpose(2, 3)  # (B, T, K, M)
+    # contiguous memory (gumbel_noise and LearnedPrior.noise already store them so)
+    noise = noise.transpose(2, 3).contiguous()
     allowed = torch.isfinite(logits).any(dim=-1, keepdim=True)  # (B, T, 1)
-    safe = torch.where(allowed[..., None], perturbed, torch.zeros_like(perturbed))  # no softmax of all -inf
-    # 1 at every vertex some draw's argmax picked: (B, T, M)
-    hard_union = torch.zeros_like(logits).scatter_(2, safe.argmax(dim=-1), 1.0)
     if not (torch.is_grad_enabled() and logits.requires_grad):  # no gradient to shape: the value alone
-        return hard_union * allowed
-    soft = torch.softmax(safe / temperature, dim=-1)  # (B, T, K, M)
-    # 1 - prod_k (1 - soft_k), the product as K - 1 multiplies: torch.prod's backward (cumulative
-    # products both ways, for the zeros) costs more than the product at K = 5
-    missed = 1 - soft
-    none_drawn = missed[:, :, 0]
-    for k in range(1, missed.shape[2]):
-        none_drawn = none_drawn * missed[:, :, k]
-    soft_union = 1 - none_drawn  # (B, T, M)
-    weights = hard_union + (soft_union - soft_union.detach())  # value: hard_union exactly
-    return weights * allowed
+        # 1 at every vertex some draw's argmax picked (in a row with no allowed edge every
+        # draw is -inf and picks column 0, which the mask clears)
+        picked = (logits[:, :, None] + noise).argmax(dim=-1)  # (B, T, K)
+        return torch.zeros_like(logits).scatter_(2, picked, 1.0) * allowed
+    # a row with no allowed edge draws over zeros rather than -inf (no softmax of all -inf);
+    # its weights are then cleared, and so is its gradient
+    safe = torch.where(allowed, logits, torch.zeros_like(logits))
+    return _RelaxedUnion.apply(safe, noise, float(temperature)) * allowed
+
+
+class _RelaxedUnion(torch.autograd.Function):
+    """The straight-through union in one autograd node. Forward: 1 at every vertex some
+    draw's argmax picked. Backward: the gradient of the relaxed union
+    U = 1 - prod_k (1 - s_k), s_k = softmax((l + g_k) / tau), written out:
+
+        dU/ds_k = prod_{j != k} (1 - s_j)     (prefix and suffix products over the K draws)
+        dl      = sum_k s_k * (G_k - <s_k, G_k>) / tau,   G_k = grad * dU/ds_k
+
+    which is what autograd would make of the same formula from about twice as many passes
+    over the (B, T, K, M) draws (tests/test_learned.py compares the two)."""
+
+    @staticmethod
+    def forward(ctx, logits: Tensor, noise: Tensor, temperature: float) -> Tensor:
+        # logits (B, T, M), noise (B, T, K, M) -> (B, T, M)
+        perturbed = logits[:, :, None] + noise  # (B, T, K, M)
+        hard = torch.zeros_like(logits).scatter_(2, perturbed.argmax(dim=-1), 1.0)
+        if temperature != 1.0:
+            perturbed.div_(temperature)
+        ctx.save_for_backward(torch.softmax(perturbed, dim=-1))
+        ctx.temperature = temperature
+        return hard
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):
+        soft, = ctx.saved_tensors  # (B, T, K, M)
+        K = soft.shape[2]
+        missed = 1 - soft
+        g = torch.empty_like(soft)  # G_k = grad * prod_{j < k} missed_j * prod_{j > k} missed_j
+        before = grad
+        for k in range(K):
+            g[:, :, k] = before
+            if k + 1 < K:
+                before = before * missed[:, :, k]
+        after = None
+        for k in range(K - 1, 0, -1):
+            after = missed[:, :, k] if after is None else after * missed[:, :, k]
+            g[:, :, k - 1] *= after
+        g.mul_(soft)  # s_k * G_k
+        # sum_k (s_k G_k - s_k <s_k, G_k>)
+        dl = g.sum(dim=2) - torch.einsum("btkm,btk->btm", soft, g.sum(dim=-1))
+        if ctx.temperature != 1.0:
+            dl = dl / ctx.temperature
+        return dl, None, None
 
 
 class LearnedPrior(Prior):
@@ -193,7 +233,8 @@ class LearnedPrior(Prior):
                 kept[key] = row.clone()  # its own storage, not a view of the batch's
         for key in keys:
             kept.move_to_end(key)
-        out = torch.stack([kept[key] for key in keys])
+        # each kept row is (T, M, K) over (T, K, M) storage, as gumbel_noise makes it
+        out = torch.stack([kept[key].transpose(1, 2) for key in keys]).transpose(2, 3)
         while self._noise_numbers > self.noise_numbers:
             self._noise_numbers -= kept.popitem(last=False)[1].numel()
         return out
