@@ -91,6 +91,23 @@ def test_the_written_out_backward_is_autograds_of_the_relaxed_union(k, temperatu
     assert (ours[0, :2] == 0).all() and torch.isfinite(ours).all()
 
 
+def test_the_hash_tables_of_an_acting_step_give_gumbel_noise_exactly():
+    """An acting step reads the hashes of its times from tables (grown as episodes get
+    longer); its noise is gumbel_noise's, bit for bit, empty slots (time -1) included."""
+    from gcmlite.core.learned import _noise_of
+
+    prior = g.LearnedPrior(8, k=4)
+    gen = torch.Generator().manual_seed(0)
+    for longest in (10, 70, 300, 1000):  # the tables grow past 64, 128, ...
+        seed = torch.randint(0, 2**31 - 1, (5, 1), generator=gen)
+        k_time = torch.randint(-1, longest, (5, 40), generator=gen)
+        q_time = k_time[:, -1:]
+        q_hash, k_hash = prior.time_hashes(q_time, k_time)
+        assert torch.equal(_noise_of(seed, q_hash, k_hash, torch.float32),
+                           gumbel_noise(seed, q_time, k_time, 4))
+    assert prior._tables["hash", 4, torch.device("cpu")][0].shape[0] >= int(k_time.max()) + 2 > 300
+
+
 def episode(T=12, F=3, B=2):
     x = torch.randn(B, T, F)
     start = torch.zeros(B, T, dtype=torch.bool)

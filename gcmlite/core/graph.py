@@ -301,6 +301,12 @@ class Vertices:
         return mix_seed(self.row_seed[:, None], self.row_episode[:, None] + self.episode.clamp(min=0))
 
     @property
+    def new_seed(self) -> Tensor:
+        """(B, T): ``seed`` of the new columns alone."""
+        new = self.episode[:, self.num_columns - self.num_new:]
+        return mix_seed(self.row_seed[:, None], self.row_episode[:, None] + new.clamp(min=0))
+
+    @property
     def num_columns(self) -> int:
         return self.obs.shape[1]
 

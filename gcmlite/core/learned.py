@@ -50,9 +50,25 @@ def gumbel_noise(seed: Tensor, q_time: Tensor, k_time: Tensor, k: int, dtype=tor
     seed (B, T), q_time (B, T), k_time (B, M) int64 -> (B, T, M, K). u is a hash of
     (seed, t, i, k) mapped to the open interval (0, 1), so -log(-log u) is always finite.
     """
-    ks = torch.arange(k, device=seed.device)[:, None]  # (K, 1)
-    h = hash32(seed[:, :, None, None] + hash32(q_time[:, :, None, None] * 0x10001 + 7))
-    h = hash32(h + hash32(k_time[:, None, None, :] * 0x3FF + ks + 0x2545F491))  # (B, T, K, M)
+    return _noise_of(seed, query_hash(q_time), key_hash(k_time, k), dtype)
+
+
+def query_hash(q_time: Tensor) -> Tensor:
+    """The part of gumbel_noise's hash that a new vertex's time gives: (...) -> (...)."""
+    return hash32(q_time * 0x10001 + 7)
+
+
+def key_hash(k_time: Tensor, k: int) -> Tensor:
+    """The part of gumbel_noise's hash that an earlier vertex's time gives, for each of the K
+    draws: (...) -> (..., K)."""
+    return hash32(k_time[..., None] * 0x3FF + torch.arange(k, device=k_time.device) + 0x2545F491)
+
+
+def _noise_of(seed: Tensor, q_hash: Tensor, k_hash: Tensor, dtype) -> Tensor:
+    """gumbel_noise from the seeds (B, T) and the hashes of the times, q_hash (B, T) and
+    k_hash (B, M, K)."""
+    h = hash32(seed[:, :, None, None] + q_hash[:, :, None, None])  # (B, T, 1, 1)
+    h = hash32(h + k_hash.transpose(1, 2).contiguous()[:, None])  # (B, T, K, M)
     u = ((h >> 8).double() + 0.5) / float(1 << 24)  # 24 bits, exactly in (0, 1)
     # made (B, T, K, M), the layout straight_through_topk reads, and returned as (B, T, M, K)
     return (-torch.log(-torch.log(u))).to(dtype).transpose(2, 3)
@@ -181,6 +197,19 @@ class LearnedPrior(Prior):
             self._tables[dtype, time.device] = table
         return table[time.clamp(min=0)]
 
+    def time_hashes(self, q_time: Tensor, k_time: Tensor) -> tuple[Tensor, Tensor]:
+        """``query_hash(q_time)`` and ``key_hash(k_time, k)``, read from tables of the steps seen
+        so far (from -1, an empty slot's time; grown by doubling), so that an acting step
+        hashes a step's time once, not at every later step: the same numbers."""
+        need = int(k_time.max()) + 2 if k_time.numel() else 2
+        tables = self._tables.get(("hash", self.k, k_time.device))
+        if tables is None or tables[0].shape[0] < need:
+            size = max(need, 2 * (tables[0].shape[0] if tables is not None else 64))
+            steps = torch.arange(-1, size - 1, device=k_time.device)
+            tables = (query_hash(steps), key_hash(steps, self.k))
+            self._tables["hash", self.k, k_time.device] = tables
+        return tables[0][q_time + 1], tables[1][k_time + 1]
+
     #: Below this share of candidate pairs, phi is evaluated on the candidate pairs alone
     #: rather than on every (new, earlier) pair and then masked. In PPO's replays on CartPole
     #: about a fifth of the pairs are candidates (episodes begin inside segments, stored
@@ -218,9 +247,10 @@ class LearnedPrior(Prior):
         hashing it again: the same numbers, made once. Single steps (T = 1) are not kept; they
         are not replayed."""
         T = v.num_new
-        seed, q_time, k_time = v.seed[:, -T:], v.time[:, -T:], v.time
-        if T == 1:
-            return gumbel_noise(seed, q_time, k_time, self.k, dtype)
+        seed, q_time, k_time = v.new_seed, v.time[:, -T:], v.time
+        if T == 1:  # an acting step: the times' hashes from a table, the same numbers
+            q_hash, k_hash = self.time_hashes(q_time, k_time)
+            return _noise_of(seed, q_hash, k_hash, dtype)
         rows = torch.cat([seed, q_time, k_time], dim=1).cpu().numpy()  # (B, 2T + M): all the noise depends on
         keys = [(T, self.k, str(dtype), row.tobytes()) for row in rows]
         kept = self._noise_rows
