@@ -172,17 +172,29 @@ def _pairs_table(folder: Path, plan: dict[int, tuple[str, ...]], seeds: int, pla
             continue
         missing = sorted({m for z in by_size for pair in pairs for m in pair
                           if m in plan[z] and len(finals[z].get(m, [])) < seeds})
+        # the pairs with their seeds that decide against the claim
+        against = [f"{size_name} = {z}: {a} ({np.mean(finals[z][a]):.2f}) "
+                   + ("clearly above" if negate else "not clearly above") + f" {b} ({np.mean(finals[z][b]):.2f})"
+                   for z, labels in plan.items() for a, b in pairs if a in labels and b in labels
+                   and min(len(finals[z].get(a, [])), len(finals[z].get(b, []))) >= seeds
+                   and clearly_above(finals[z][a], finals[z][b]) == negate]
         claims.append({"claim": claim, "by_size": {str(z): v for z, v in by_size.items()},
                        "ours": "; ".join(f"{size_name} = {z}: {v}" for z, v in by_size.items()),
-                       "verdict": _over_sizes(by_size), "missing": missing})
+                       "verdict": _over_sizes(by_size), "missing": missing, "against": against})
     return table, claims
 
 
 def _causes(claims: list[dict], cause: str) -> list[dict]:
     """Each claim's most likely cause: ``cause`` where the runs decide it, else the missing runs."""
     for c in claims:
-        missing = c.pop("missing")
-        c["cause"] = f"runs with fewer than three seeds: {', '.join(missing)}" if c["verdict"] == "open" else cause
+        missing, against = c.pop("missing"), c.pop("against", [])
+        if c["verdict"] == "open":
+            c["cause"] = f"runs with fewer than three seeds: {', '.join(missing)}"
+        elif c["verdict"] == "fails" and against:  # what decides it (the first pairs), then why
+            more = f"; and {len(against) - 3} more pairs" if len(against) > 3 else ""
+            c["cause"] = "; ".join(against[:3]) + more + f". {cause[0].upper()}{cause[1:]}"
+        else:
+            c["cause"] = cause
     return claims
 
 
