@@ -93,7 +93,15 @@ def test_navigation_claims_follow_the_runs(tmp_path):
     assert set(c["the spatial prior performs best"]["by_size"]) == {"8", "16", "32"}
     finals.update(gcm_dense=1.5)  # now dense ends clearly above empty, at every size
     c = {k["claim"]: k for k in claims.navigation_claims(fake_navigation(tmp_path / "b", "navigation", finals))["claims"]}
-    assert c["the dense prior does about as badly as the empty one"]["verdict"] == "fails"
+    dense = c["the dense prior does about as badly as the empty one"]
+    assert dense["verdict"] == "fails"
+    # a failed claim's cause begins with the pairs that decide it
+    assert dense["cause"].startswith("|z| = 8: gcm_dense (1.51) clearly above gcm_empty (1.01); |z| = 16: ")
+    finals.update(gcm_spatial=1.0)  # the spatial GCM now level with every prior: many pairs decide
+    c = {k["claim"]: k for k in claims.navigation_claims(fake_navigation(tmp_path / "c", "navigation", finals))["claims"]}
+    best = c["the spatial prior performs best"]
+    assert best["verdict"] == "fails" and best["cause"].count("not clearly above") == 3
+    assert "; and 15 more pairs. A walker without memory" in best["cause"]  # 6 priors x 3 sizes
 
 
 def test_places_claims_wait_for_their_seeds(tmp_path):
