@@ -208,7 +208,7 @@ def segment_vertices(M=40, T=8, B=3, seed=0):
 
 def fresh_noise(v, k):
     T = v.num_new
-    return gumbel_noise(v.seed[:, -T:], v.time[:, -T:], v.time, k)
+    return gumbel_noise(v.new_seed, v.time[:, -T:], v.time, k)
 
 
 def test_replayed_segments_get_their_noise_back_unchanged(monkeypatch):

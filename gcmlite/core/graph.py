@@ -295,14 +295,9 @@ class Vertices:
         return self._new_time
 
     @property
-    def seed(self) -> Tensor:
-        """(B, M) int64, a noise seed naming each column's episode (for the learned prior):
-        a row's k-th new episode is its (row_episode + k)-th overall."""
-        return mix_seed(self.row_seed[:, None], self.row_episode[:, None] + self.episode.clamp(min=0))
-
-    @property
     def new_seed(self) -> Tensor:
-        """(B, T): ``seed`` of the new columns alone."""
+        """(B, T) int64, a noise seed naming each new column's episode (for the learned prior):
+        a row's k-th new episode is its (row_episode + k)-th overall."""
         new = self.episode[:, self.num_columns - self.num_new:]
         return mix_seed(self.row_seed[:, None], self.row_episode[:, None] + new.clamp(min=0))
 

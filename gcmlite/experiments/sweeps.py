@@ -318,8 +318,8 @@ PLACES_MODELS = {**NAVIGATION_MODELS,
                  "gcm_ahead": {"memory": "gcm", "gcm_prior": "ahead", "spatial_radius": AHEAD_RADIUS}}
 PLACES_CORE = ("gcm_spatial", "gcm_temporal", "gcm_learned", "mlp", "lstm")
 #: The places world's harness probes, at |z| = 32 (Chapter 9): what holds the agents at the floor?
-#: Trained with the book's defaults (chosen on CartPole), no model reaches the memoryless floor,
-#: though the agents' observations hold what the floor's player reads (data/floors/sight.json).
+#: Trained with the book's defaults (chosen on CartPole), PPO's MLP ends below the reactive
+#: player, though the agents' observations hold what that player reads (data/floors/sight.json).
 #: Each variant names the PPOConfig fields it sets over those defaults; one folder per variant
 #: (data/places_harness/<variant>):
 #: - "defaults": nothing set, the book's PPO at 500k steps;
